@@ -68,6 +68,12 @@ class ModelIR:
     noise_intensity: float
     noise_intensity_code: dict[str, str]
     equations: tuple[Equation, ...] = field(default=())
+    # the track blocks of (17)-(18) on their own (shaping filter, its intensity, the wheel
+    # delays), and the [n/n] Padé coefficients of e^{-p} for every order the runtime may
+    # compose: (numerator, denominator), p^0 first.  The runtime builds exact-delay and
+    # any-order Padé models from these, so the physics is derived once (DESIGN.md).
+    track: SystemIR | None = None
+    pade_coefficients: tuple[tuple[tuple[float, ...], tuple[float, ...]], ...] = ()
 
     def to_context(self) -> dict[str, Any]:
         """Sorted, JSON-safe context for the templates, with ``content_hash``.
@@ -96,6 +102,10 @@ class ModelIR:
             "noise_intensity_code": self.noise_intensity_code,
             "equations": [{"number": e.number, "title": e.title, "latex": list(e.latex)}
                           for e in self.equations],
+            "track": None if self.track is None else system(self.track),
+            "pade_coefficients": [{"order": n, "num": list(num), "den": list(den)}
+                                  for n, (num, den) in enumerate(self.pade_coefficients,
+                                                                 start=1)],
         }
         ctx = json.loads(json.dumps(ctx, sort_keys=True))
         ctx["content_hash"] = content_hash(ctx)

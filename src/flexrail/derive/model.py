@@ -12,7 +12,7 @@ from flexrail.derive import beam, codegen, track
 from flexrail.derive.equations import derivation_equations
 from flexrail.derive.vehicle import ACTUATORS, WHEELS, VehicleModel
 from flexrail.ir import ModeInfo, ModelIR, ParameterInfo, SystemIR
-from flexrail.params import PERFORMANCE_OUTPUTS, TRACK_SCHEMA, VEHICLE_SCHEMA, Parameters
+from flexrail.params import MAX_PADE_ORDER, PERFORMANCE_OUTPUTS, TRACK_SCHEMA, VEHICLE_SCHEMA, Parameters
 
 LANGUAGES = ("python", "c")
 
@@ -58,6 +58,18 @@ def build_model(params: Parameters) -> ModelIR:
                        {"B1": ("gamma",), "B2": ACTUATORS},
                        {"C1": tuple(sensors), "C2": PERFORMANCE_OUTPUTS}, values)
 
+    # the track blocks on their own: the runtime composes exact delays and Padé delays of
+    # any order from them (DESIGN.md, "The physics exists once")
+    filt = track.shaping_filter()
+    track_mats = {"Af": filt.A, "Bf": filt.B, "Cf": filt.C,
+                  "zeta": sp.Matrix([list(track.wheel_delays())])}
+    track_sys = _system(tnames + ("Lw", "Lb"), (), track_mats, ("zw1", "zw1_dot"),
+                        {"Bf": ("gamma",)}, {"Cf": ("zw1", "zw1_dot"),
+                                             "zeta": ("zeta1", "zeta2", "zeta3", "zeta4")},
+                        values)
+    pade = tuple(tuple(tuple(float(c) for c in part) for part in track.pade_coefficients(n))
+                 for n in range(1, MAX_PADE_ORDER + 1))
+
     subs = {sp.Symbol(k, positive=True): v for k, v in values.items()}
     W = float(tm.W.xreplace(subs))
     W_code = {"python": codegen.print_program(
@@ -81,7 +93,7 @@ def build_model(params: Parameters) -> ModelIR:
                 "speed_kmh": params.speed_kmh}
     equations = derivation_equations(vm, tm, mats)
     return ModelIR(__version__, params.name, params.modes, params.pade_order, spectrum, pinfo,
-                   tuple(modes), vehicle, combined, W, W_code, equations)
+                   tuple(modes), vehicle, combined, W, W_code, equations, track_sys, pade)
 
 
 __all__ = ["build_model"]

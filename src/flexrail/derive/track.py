@@ -89,16 +89,15 @@ def pade_coefficients(n: int) -> tuple[tuple[sp.Rational, ...], tuple[sp.Rationa
     """
     if n < 1:
         raise ValueError("Padé order must be >= 1")
-    ncoef = sp.symbols(f"n0:{n + 1}")
-    dcoef = (sp.Integer(1),) + sp.symbols(f"d1:{n + 1}")
-    N = sum(c * p**i for i, c in enumerate(ncoef))
-    D = sum(c * p**i for i, c in enumerate(dcoef))
-    series = sum((-p) ** k / sp.factorial(k) for k in range(2 * n + 1))
-    residual = sp.Poly(sp.expand(D * series - N), p)
-    eqs = [residual.coeff_monomial(p**k) for k in range(2 * n + 1)]
-    sol = sp.solve(eqs, list(ncoef) + list(dcoef[1:]), dict=True)[0]
-    num = tuple(sp.Rational(sol[c]) for c in ncoef)
-    den = (sp.Integer(1),) + tuple(sp.Rational(sol[c]) for c in dcoef[1:])
+    e = [sp.Integer(-1) ** k / sp.factorial(k) for k in range(2 * n + 1)]   # e^{-p}
+    # N has degree n, so the coefficients of p^(n+1) .. p^(2n) of D(p)e^{-p} vanish:
+    # sum_i d_i e_(k-i) = 0 with d_0 = 1, n linear equations in d_1 .. d_n.
+    M = sp.Matrix(n, n, lambda r, c: e[n + 1 + r - (c + 1)])
+    rhs = sp.Matrix(n, 1, lambda r, _: -e[n + 1 + r])
+    d = (sp.Integer(1),) + tuple(M.LUsolve(rhs))
+    # ... and N is the truncation of D(p)e^{-p} to degree n.
+    num = tuple(sp.Rational(sum(d[i] * e[k - i] for i in range(k + 1))) for k in range(n + 1))
+    den = tuple(sp.Rational(c) for c in d)
     return num, den
 
 

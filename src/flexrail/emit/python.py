@@ -16,6 +16,12 @@ def render(ctx: Mapping) -> dict[str, str]:
          "doc": "Matrices A, B1 (gamma), B2 (u), C1, D1, C2, D of eq. (19) and the "
                 "white-noise intensity W, at ``params`` (vehicle and track, SI)."},
     ]
+    if ctx.get("track"):
+        functions.append(
+            {"name": "track_blocks", "code": ctx["track"]["code"]["python"], "noise": True,
+             "doc": "The track blocks of (17)-(18) at ``params``: the shaping filter "
+                    "(Af, Bf from gamma, Cf giving z_w1 and its rate), the wheel delays "
+                    "zeta (1 x 4, s) and the white-noise intensity W."})
     text = render_template("flexrail_model.py.j2", header=header(ctx), functions=functions,
                            **{**ctx, "noise_intensity_code": ctx["noise_intensity_code"]["python"]})
     init = render_template("__init__.py.j2", header=header(ctx), **ctx)

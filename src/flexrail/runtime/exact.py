@@ -1,0 +1,543 @@
+"""The exact-delay plant: stationary RMS of a closed loop with the wheel delays kept exact.
+
+The vehicle (16) is driven at its four wheels by one track profile, wheel k seeing
+:math:`z_{w1}(t - \\zeta_k)` (17).  The generated complete system (19) replaces each
+:math:`e^{-s\\zeta_k}` by a Padé approximant; this module never does.  It evaluates any
+LTI controller closed around the vehicle (or the passive vehicle) with the delays exact,
+by two routes that check each other:
+
+``"lyapunov"`` (the closed form, default)
+    The loop is linear and time invariant, so the response to the four delayed profiles
+    is the sum of the responses to each undelayed profile, delayed:
+    :math:`z(t) = \\sum_k w_k(t - \\zeta_k)`, where :math:`w_k` is the loop's response to
+    the profile at wheel k alone.  With one copy of the loop per wheel, all driven by the
+    same shaping-filter state, the augmented state s obeys one LTI system
+    :math:`\\dot s = F s + B_s\\gamma` with stationary covariance P
+    (:math:`FP + PF^T + B_s W B_s^T = 0`), and
+
+    .. math::
+
+        \\operatorname{var} z = \\sum_k C_k P C_k^T
+        + \\sum_{k<l} \\left(C_k e^{F(\\zeta_l - \\zeta_k)} P C_l^T + (\\cdot)^T\\right)
+
+    with one Lyapunov solve and one matrix exponential of a (filter + one copy) block
+    per pair.  No quadrature, no approximation; the error estimate is the first-order
+    correction of the Lyapunov residual (iterative refinement).
+``"quadrature"``
+    :math:`\\sigma^2 = \\int_0^\\infty |\\sum_k T_k(j\\omega)e^{-j\\omega\\zeta_k}|^2
+    S_t(\\omega)\\,d\\omega` by composite Gauss-Legendre with a bound of the tail
+    (:mod:`flexrail.runtime.quadrature`), :math:`T_k` the loop's response to wheel k.
+
+Sensor noise enters undelayed: its share of the variance is a Lyapunov solve of the
+loop alone (in the quadrature route, an integral of the same loop's response).
+
+The track blocks (shaping filter, its intensity W, the delays ζ) come from the generated
+module (``track_blocks``), so this module restates no physical formula.
+
+References
+----------
+.. [1] Khadanga & Lee, eqs (16)-(19) (``paper.txt``).
+.. [2] N. J. Higham, *Accuracy and Stability of Numerical Algorithms*, 2nd ed., SIAM
+   2002, §16 (the Sylvester / Lyapunov equation and iterative refinement).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+from flexrail.errors import DesignError, ModelError, ParameterError
+
+__all__ = ["TrackBlocks", "Vehicle", "LinearController", "ContinuousLoop", "ExactRMS",
+           "close_loop", "loop_wheel_responses", "exact_psd", "exact_rms", "improvement"]
+
+METHODS = ("lyapunov", "quadrature")
+
+
+def _readonly(M, ndim: int = 2) -> np.ndarray:
+    arr = np.array(M, dtype=float)
+    if ndim == 2:
+        arr = np.atleast_2d(arr)
+    arr.setflags(write=False)
+    return arr
+
+
+# ---------------------------------------------------------------- the blocks
+@dataclass(frozen=True, eq=False)
+class TrackBlocks:
+    """The track of (17)-(18): shaping filter :math:`\\dot x_f = A_f x_f + B_f\\gamma`,
+    :math:`[z_{w1}; \\dot z_{w1}] = C_f x_f`, γ white with intensity W, and the delays
+    ζ₁..ζ₄ (s) at which wheels 1..4 see the profile.
+
+    Built from the generated module (:meth:`of`); the rate row of C_f must be the exact
+    derivative of the displacement row (C_f[0] B_f = 0, C_f[0] A_f = C_f[1]).
+    """
+
+    Af: np.ndarray
+    Bf: np.ndarray
+    Cf: np.ndarray
+    W: float
+    delays: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("Af", "Bf", "Cf"):
+            object.__setattr__(self, name, _readonly(getattr(self, name)))
+        d = np.array(self.delays, dtype=float).ravel()
+        if d.size != 4 or not np.all(np.isfinite(d)) or np.any(d < 0.0):
+            raise ParameterError("delays", tuple(d), "four finite delays >= 0 (s)")
+        d.setflags(write=False)
+        object.__setattr__(self, "delays", d)
+        W = float(self.W)
+        if not (math.isfinite(W) and W > 0.0):
+            raise ParameterError("W", W, "the track noise intensity must be finite and > 0")
+        object.__setattr__(self, "W", W)
+        scale = max(1.0, float(np.abs(self.Cf[1]).max()))
+        if (abs(float(self.Cf[0] @ self.Bf[:, 0])) > 1e-12 * scale
+                or np.abs(self.Cf[0] @ self.Af - self.Cf[1]).max() > 1e-12 * scale):
+            raise ModelError("the shaping filter's rate output is not the derivative of its "
+                             "displacement output (Cf[0] Bf != 0 or Cf[0] Af != Cf[1])")
+        if np.max(np.linalg.eigvals(self.Af).real) >= 0.0:
+            raise ModelError("the shaping filter is not asymptotically stable")
+
+    @classmethod
+    def of(cls, module, values: Mapping[str, float]) -> "TrackBlocks":
+        """The blocks of a generated model module (``track_blocks``) at ``values`` (SI)."""
+        if not hasattr(module, "track_blocks"):
+            raise ModelError("the model module has no track_blocks(): it was generated by an "
+                             "older flexrail; regenerate it with `flexrail generate`")
+        t = module.track_blocks(values)
+        return cls(t["Af"], t["Bf"], t["Cf"], float(t["W"]), np.asarray(t["zeta"]).ravel())
+
+    @property
+    def poles(self) -> np.ndarray:
+        return np.linalg.eigvals(self.Af)
+
+    def response(self, omega) -> np.ndarray:
+        """H(jω) from γ to z_w1."""
+        w = np.atleast_1d(np.asarray(omega, dtype=float))
+        n = self.Af.shape[0]
+        X = np.linalg.solve(1j * w[:, None, None] * np.eye(n) - self.Af,
+                            np.broadcast_to(self.Bf, (w.size, n, 1)))
+        return (X[:, :, 0] @ self.Cf[0]).ravel()
+
+    def psd(self, omega) -> np.ndarray:
+        """One-sided temporal PSD of z_w1: :math:`S_t(\\omega) = W|H(j\\omega)|^2/\\pi`."""
+        return self.W * np.abs(self.response(omega)) ** 2 / math.pi
+
+    def variance(self) -> float:
+        """Variance of z_w1 (the filter's Lyapunov equation)."""
+        P = scipy.linalg.solve_continuous_lyapunov(self.Af, -self.W * (self.Bf @ self.Bf.T))
+        return float(self.Cf[0] @ P @ self.Cf[0])
+
+
+@dataclass(frozen=True, eq=False)
+class Vehicle:
+    """The vehicle (16) with names: :math:`\\dot x = Ax + B_1\\dot z_w + B_2 z_w + B_3 u`,
+    performance :math:`z = C_2 x + D u`, measurements :math:`y = C_1 x + D_1 u + \\theta`."""
+
+    A: np.ndarray
+    B1: np.ndarray
+    B2: np.ndarray
+    B3: np.ndarray
+    C1: np.ndarray
+    D1: np.ndarray
+    C2: np.ndarray
+    D: np.ndarray
+    states: tuple[str, ...]
+    sensors: tuple[str, ...]
+    performance: tuple[str, ...]
+    actuators: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        n = len(self.states)
+        shapes = {"A": (n, n), "B1": (n, 4), "B2": (n, 4), "B3": (n, len(self.actuators)),
+                  "C1": (len(self.sensors), n), "D1": (len(self.sensors), len(self.actuators)),
+                  "C2": (len(self.performance), n),
+                  "D": (len(self.performance), len(self.actuators))}
+        for name, shape in shapes.items():
+            arr = _readonly(getattr(self, name))
+            if arr.shape != shape:
+                raise ParameterError(name, f"array of shape {arr.shape}",
+                                     f"expected shape {shape}")
+            if not np.all(np.isfinite(arr)):
+                raise ModelError(f"vehicle matrix {name} has non-finite entries")
+            object.__setattr__(self, name, arr)
+        for name in ("states", "sensors", "performance", "actuators"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+
+    @classmethod
+    def of(cls, matrices: Mapping[str, np.ndarray], states: Sequence[str],
+           sensors: Sequence[str], performance: Sequence[str],
+           actuators: Sequence[str]) -> "Vehicle":
+        return cls(*(matrices[k] for k in ("A", "B1", "B2", "B3", "C1", "D1", "C2", "D")),
+                   states=tuple(states), sensors=tuple(sensors),
+                   performance=tuple(performance), actuators=tuple(actuators))
+
+
+@dataclass(frozen=True, eq=False)
+class LinearController:
+    """An LTI controller from the sensors y to the forces u.
+
+    Continuous (``dt is None``): :math:`\\dot x_c = A x_c + B y`, :math:`u = C x_c + D y`.
+    Discrete, every ``dt`` (DESIGN.md, ``flexrail-controller/1``): u[k] = C xc[k] + D y[k]
+    is applied first, y[k] is sampled while it acts, then xc[k+1] = A xc[k] + B y[k].
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    sensors: tuple[str, ...]
+    actuators: tuple[str, ...]
+    dt: float | None = None
+    name: str = "controller"
+    states: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        A = _readonly(self.A) if np.size(self.A) else np.zeros((0, 0))
+        nc, r, m = A.shape[0], len(self.sensors), len(self.actuators)
+        for name, shape in {"A": (nc, nc), "B": (nc, r), "C": (m, nc), "D": (m, r)}.items():
+            arr = _readonly(getattr(self, name)).reshape(shape) if np.size(
+                getattr(self, name)) == shape[0] * shape[1] else _readonly(getattr(self, name))
+            if arr.shape != shape:
+                raise ParameterError(f"controller.{name}", f"array of shape {arr.shape}",
+                                     f"expected shape {shape}")
+            if not np.all(np.isfinite(arr)):
+                raise ParameterError(f"controller.{name}", "a matrix with NaN or inf entries",
+                                     "all entries finite")
+            object.__setattr__(self, name, arr)
+        if self.dt is not None:
+            dt = float(self.dt)
+            if not (math.isfinite(dt) and 0.0 < dt <= 0.1):
+                raise ParameterError("controller.dt", self.dt, "a sample time in (0, 0.1] s")
+            object.__setattr__(self, "dt", dt)
+        object.__setattr__(self, "sensors", tuple(self.sensors))
+        object.__setattr__(self, "actuators", tuple(self.actuators))
+        states = tuple(self.states) or tuple(f"xc{i}" for i in range(nc))
+        if len(states) != nc:
+            raise ParameterError("controller.states", states, f"{nc} names")
+        object.__setattr__(self, "states", states)
+
+    @property
+    def n_states(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def is_discrete(self) -> bool:
+        return self.dt is not None
+
+    def poles(self) -> np.ndarray:
+        return np.linalg.eigvals(self.A)
+
+    @property
+    def is_stable(self) -> bool:
+        """Whether the controller alone is asymptotically stable (open loop)."""
+        if self.n_states == 0:
+            return True
+        p = self.poles()
+        return bool(np.max(np.abs(p)) < 1.0) if self.is_discrete else bool(
+            np.max(p.real) < 0.0)
+
+
+# ---------------------------------------------------------------- the loop
+@dataclass(frozen=True, eq=False)
+class ContinuousLoop:
+    """Vehicle and continuous controller closed: state [x; xc].
+
+    :math:`\\dot\\xi = A\\xi + \\sum_k (B^{rate}_k \\dot z_{wk} + B^{disp}_k z_{wk})
+    + B_\\theta\\theta`, outputs :math:`[z; u] = C\\xi` (no feedthrough).
+    """
+
+    A: np.ndarray
+    B_rate: np.ndarray       # (n, 4)
+    B_disp: np.ndarray       # (n, 4)
+    B_noise: np.ndarray      # (n, r)
+    C: np.ndarray            # (p + m, n)
+    outputs: tuple[str, ...]
+    sensors: tuple[str, ...]
+
+    @property
+    def poles(self) -> np.ndarray:
+        return np.linalg.eigvals(self.A)
+
+    @property
+    def spectral_abscissa(self) -> float:
+        return float(np.max(self.poles.real))
+
+
+def close_loop(vehicle: Vehicle, controller: LinearController | None) -> ContinuousLoop:
+    """The one place a continuous loop is assembled (passive when ``controller`` is None).
+
+    .. math::
+
+        A_{cl} = \\begin{bmatrix} A & B_3 C_c \\\\ B_c C_1 & A_c + B_c D_1 C_c\\end{bmatrix},
+        \\quad C_{cl} = \\begin{bmatrix} C_2 & D C_c \\\\ 0 & C_c\\end{bmatrix},
+        \\quad B_\\theta = \\begin{bmatrix} 0 \\\\ B_c\\end{bmatrix}.
+
+    The controller must be strictly proper (D = 0): white sensor noise fed through to a
+    force would have infinite variance.
+    """
+    v = vehicle
+    m = len(v.actuators)
+    outputs = v.performance + v.actuators
+    if controller is None:
+        n = v.A.shape[0]
+        return ContinuousLoop(v.A, v.B1, v.B2, np.zeros((n, len(v.sensors))),
+                              np.vstack([v.C2, np.zeros((m, n))]), outputs, v.sensors)
+    c = controller
+    if c.is_discrete:
+        raise ParameterError("controller", c.name, "a continuous controller (dt None); use "
+                             "flexrail.runtime.sampled for a discrete one")
+    if c.sensors != v.sensors or c.actuators != v.actuators:
+        raise ParameterError("controller", c.name,
+                             f"sensors {list(c.sensors)} and actuators {list(c.actuators)} "
+                             f"must be the vehicle's {list(v.sensors)}, {list(v.actuators)}")
+    if np.any(c.D):
+        raise DesignError(f"controller {c.name} feeds the sensor noise through to the forces "
+                          f"(D != 0): their RMS would be infinite")
+    n, nc = v.A.shape[0], c.n_states
+    A = np.block([[v.A, v.B3 @ c.C], [c.B @ v.C1, c.A + c.B @ v.D1 @ c.C]])
+    z = np.zeros((nc, 4))
+    C = np.block([[v.C2, v.D @ c.C], [np.zeros((m, n)), c.C]])
+    return ContinuousLoop(A, np.vstack([v.B1, z]), np.vstack([v.B2, z]),
+                          np.vstack([np.zeros((n, len(v.sensors))), c.B]), C, outputs,
+                          v.sensors)
+
+
+def loop_wheel_responses(loop: ContinuousLoop, omega) -> np.ndarray:
+    """(outputs, 4, N): :math:`T_k(j\\omega) = C (j\\omega I - A)^{-1}(B^{rate}_k j\\omega
+    + B^{disp}_k)`, the response to wheel k's profile, undelayed."""
+    from flexrail.runtime.quadrature import transfer_matrix
+    w = np.atleast_1d(np.asarray(omega, dtype=float))
+    return transfer_matrix(loop.A, loop.B_disp, loop.C, w, B_s=loop.B_rate)
+
+
+def _noise_intensity(loop: ContinuousLoop, sensor_noise) -> np.ndarray:
+    r = len(loop.sensors)
+    if sensor_noise is None:
+        if np.any(loop.B_noise):
+            raise ParameterError("sensor_noise", None, f"one intensity per sensor "
+                                 f"({', '.join(loop.sensors)})")
+        return np.zeros(r)
+    if isinstance(sensor_noise, Mapping):
+        missing = [s for s in loop.sensors if s not in sensor_noise]
+        if missing:
+            raise ParameterError("sensor_noise", sorted(sensor_noise),
+                                 f"an intensity for every sensor (missing {missing})")
+        V = np.array([float(sensor_noise[s]) for s in loop.sensors])
+    else:
+        V = np.broadcast_to(np.asarray(sensor_noise, dtype=float), (r,)).copy()
+    if not np.all(np.isfinite(V)) or np.any(V < 0.0):
+        raise ParameterError("sensor_noise", tuple(V), "finite intensities >= 0")
+    return V
+
+
+def exact_psd(loop: ContinuousLoop, track: TrackBlocks, omega, sensor_noise=None
+              ) -> np.ndarray:
+    """One-sided PSD (outputs, N) of every loop output with the delays exact:
+    :math:`|\\sum_k T_k e^{-j\\omega\\zeta_k}|^2 S_t + \\sum_j |T_{\\theta j}|^2 V_j/\\pi`."""
+    w = np.atleast_1d(np.asarray(omega, dtype=float))
+    Tk = loop_wheel_responses(loop, w)
+    G = np.einsum("okw,kw->ow", Tk, np.exp(-1j * np.outer(track.delays, w)))
+    out = np.abs(G) ** 2 * track.psd(w)
+    V = _noise_intensity(loop, sensor_noise)
+    if np.any(V > 0):
+        from flexrail.runtime.quadrature import transfer_matrix
+        Tn = transfer_matrix(loop.A, loop.B_noise, loop.C, w)
+        out = out + np.einsum("ojw,j->ow", np.abs(Tn) ** 2, V) / math.pi
+    return out
+
+
+# ---------------------------------------------------------------- stationary RMS
+@dataclass(frozen=True)
+class ExactRMS:
+    """Stationary RMS of every loop output on the exact-delay plant.
+
+    ``error`` is the estimated relative error of each RMS; ``method`` says how it was
+    computed (and, for a sampled loop, the sample time).
+    """
+
+    rms: dict[str, float]
+    error: dict[str, float]
+    method: str
+    spectral_abscissa: float
+    details: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def max_error(self) -> float:
+        return max(self.error.values(), default=0.0)
+
+    def __getitem__(self, name: str) -> float:
+        return self.rms[name]
+
+
+def improvement(passive: Mapping[str, float], active: Mapping[str, float]) -> dict[str, float]:
+    """Percent RMS reduction of every output that has a non-zero passive RMS."""
+    return {k: 100.0 * (1.0 - active[k] / passive[k]) for k in passive
+            if k in active and passive[k] > 0.0}
+
+
+def _check_stable(loop: ContinuousLoop) -> None:
+    poles = loop.poles
+    worst = poles[np.argmax(poles.real)] if poles.size else 0.0
+    if poles.size and worst.real >= 0.0:
+        raise DesignError(f"the closed loop is not asymptotically stable (pole at s = "
+                          f"{worst:.6g}): no stationary RMS")
+
+
+class _Schur:
+    """Real Schur form M = U T Uᵀ, kept to solve many Sylvester equations with M."""
+
+    def __init__(self, M: np.ndarray) -> None:
+        self.T, self.U = scipy.linalg.schur(np.asarray(M, dtype=float), output="real")
+
+
+def _sylvester(a: _Schur, b: _Schur, R: np.ndarray) -> np.ndarray:
+    """X with A X + X Bᵀ = R (LAPACK trsyl on the Schur forms)."""
+    C = a.U.T @ R @ b.U
+    X, scale, info = scipy.linalg.lapack.dtrsyl(a.T, b.T, C, trana="N", tranb="T", isgn=1)
+    if info < 0:  # pragma: no cover - an argument error of ours
+        raise ModelError(f"LAPACK dtrsyl: argument {-info} is wrong")
+    return a.U @ (X / scale) @ b.U.T
+
+
+class _Augmented:
+    """One copy of the loop per wheel, all driven by the same filter state.
+
+    State [x_f; ξ_1; ...; ξ_4], :math:`\\dot x_f = A_f x_f + B_f\\gamma`,
+    :math:`\\dot\\xi_k = A\\xi_k + G_k x_f` with :math:`G_k = B^{rate}_k C_f[1] +
+    B^{disp}_k C_f[0]`.  F is block lower triangular, so its Lyapunov equation splits
+    into 1 + 4 + 10 Sylvester equations with the same two Schur forms.
+    """
+
+    def __init__(self, loop: ContinuousLoop, track: TrackBlocks) -> None:
+        self.loop, self.track = loop, track
+        self.G = [np.outer(loop.B_rate[:, k], track.Cf[1])
+                  + np.outer(loop.B_disp[:, k], track.Cf[0]) for k in range(4)]
+        self.sa, self.sf = _Schur(loop.A), _Schur(track.Af)
+        self.Qff = track.W * (track.Bf @ track.Bf.T)
+
+    def solve(self, Qff, Qkf=None, Qkl=None):
+        """Blocks (P_ff, P_kf[k], P_kl[(k, l)] for k <= l) of F P + P Fᵀ + Q = 0."""
+        G = self.G
+        Pff = _sylvester(self.sf, self.sf, -Qff)
+        Pff = 0.5 * (Pff + Pff.T)
+        Pkf = [_sylvester(self.sa, self.sf, -((0 if Qkf is None else Qkf[k]) + G[k] @ Pff))
+               for k in range(4)]
+        Pkl = {}
+        for k in range(4):
+            for l in range(k, 4):
+                R = G[k] @ Pkf[l].T + Pkf[k] @ G[l].T
+                if Qkl is not None:
+                    R = R + Qkl[(k, l)]
+                X = _sylvester(self.sa, self.sa, -R)
+                Pkl[(k, l)] = 0.5 * (X + X.T) if k == l else X
+        return Pff, Pkf, Pkl
+
+    def residual(self, Pff, Pkf, Pkl):
+        """The blocks of F P + P Fᵀ + B_s W B_sᵀ for a computed P."""
+        A, Af, G = self.loop.A, self.track.Af, self.G
+        Rff = Af @ Pff + Pff @ Af.T + self.Qff
+        Rkf = [G[k] @ Pff + A @ Pkf[k] + Pkf[k] @ Af.T for k in range(4)]
+        Rkl = {(k, l): G[k] @ Pkf[l].T + A @ X + Pkf[k] @ G[l].T + X @ A.T
+               for (k, l), X in Pkl.items()}
+        return Rff, Rkf, Rkl
+
+    def pairs(self):
+        """For every ordered pair (k, l), k != l, with ζ_l >= ζ_k: the blocks Φ_kf, Φ_kk
+        of :math:`e^{F(\\zeta_l - \\zeta_k)}` on the rows of copy k."""
+        nf, n = self.track.Af.shape[0], self.loop.A.shape[0]
+        d = self.track.delays
+        out = []
+        for k in range(4):
+            for l in range(4):
+                lag = d[l] - d[k]
+                if k == l or lag < 0.0 or (lag == 0.0 and l < k):
+                    continue
+                Fk = np.block([[self.track.Af, np.zeros((nf, n))], [self.G[k], self.loop.A]])
+                E = scipy.linalg.expm(Fk * lag)
+                out.append((k, l, E[nf:, :nf], E[nf:, nf:]))
+        return out
+
+    def variance(self, Pff, Pkf, Pkl, pairs) -> np.ndarray:
+        """diag var of the loop outputs: the formula of the module docstring."""
+        C = self.loop.C
+
+        def P(k, l):
+            return Pkl[(k, l)] if k <= l else Pkl[(l, k)].T
+        var = np.zeros(C.shape[0])
+        for k in range(4):
+            var += np.einsum("oi,ij,oj->o", C, Pkl[(k, k)], C)
+        for k, l, Phi_f, Phi_k in pairs:
+            cross = Phi_f @ Pkf[l].T + Phi_k @ P(k, l)
+            var += 2.0 * np.einsum("oi,ij,oj->o", C, cross, C)
+        return var
+
+
+def _lyapunov_rms(loop, track, V, estimate_error: bool):
+    aug = _Augmented(loop, track)
+    Pff, Pkf, Pkl = aug.solve(aug.Qff)
+    pairs = aug.pairs()
+    var = aug.variance(Pff, Pkf, Pkl, pairs)
+    noise = np.zeros_like(var)
+    if np.any(V > 0):
+        Qn = loop.B_noise @ np.diag(V) @ loop.B_noise.T
+        Pn = _sylvester(aug.sa, aug.sa, -Qn)
+        Pn = 0.5 * (Pn + Pn.T)
+        noise = np.einsum("oi,ij,oj->o", loop.C, Pn, loop.C)
+    err = np.zeros_like(var)
+    if estimate_error:
+        # first-order forward error from the residual (iterative refinement): the
+        # correction dP solves F dP + dP F' = -(F P + P F' + Q) with the same factors
+        Rff, Rkf, Rkl = aug.residual(Pff, Pkf, Pkl)
+        err = np.abs(aug.variance(*aug.solve(Rff, Rkf, Rkl), pairs))
+        if np.any(V > 0):
+            Rn = loop.A @ Pn + Pn @ loop.A.T + Qn
+            dPn = _sylvester(aug.sa, aug.sa, -Rn)
+            err += np.abs(np.einsum("oi,ij,oj->o", loop.C, dPn, loop.C))
+        # the matrix exponentials (scaling and squaring) are good to ~1e-15 relative
+        err += 1e-14 * np.abs(var)
+    return var + noise, err
+
+
+def exact_rms(vehicle: Vehicle, track: TrackBlocks, controller: LinearController | None = None,
+              sensor_noise=None, method: str = "lyapunov", rtol: float = 1e-10,
+              estimate_error: bool = True) -> ExactRMS:
+    """Stationary RMS of [z; u] with the wheel delays exact (module docstring).
+
+    Parameters
+    ----------
+    vehicle, track : the vehicle (16) and the track blocks
+    controller : LinearController or None (passive); a discrete one is evaluated by the
+        sampled-data evaluator (:func:`flexrail.runtime.sampled.sampled_exact_rms`)
+    sensor_noise : mapping sensor -> intensity ((unit)² s), or an array, or None
+    method : "lyapunov" (closed form) or "quadrature"
+
+    Returns
+    -------
+    ExactRMS, with the relative error estimate of each RMS.
+    """
+    if method not in METHODS:
+        raise ParameterError("method", method, f"one of {', '.join(METHODS)}")
+    if controller is not None and controller.is_discrete:
+        from flexrail.runtime.sampled import sampled_exact_rms
+        return sampled_exact_rms(vehicle, track, controller, sensor_noise)
+    loop = close_loop(vehicle, controller)
+    _check_stable(loop)
+    V = _noise_intensity(loop, sensor_noise if controller is not None else None)
+    if method == "lyapunov":
+        var, err_var = _lyapunov_rms(loop, track, V, estimate_error)
+    else:
+        from flexrail.runtime.quadrature import delayed_variance
+        var, err_var = delayed_variance(loop, track, V, rtol)
+    var = np.maximum(var, 0.0)
+    rms = np.sqrt(var)
+    rel = np.where(var > 0, err_var / np.maximum(2.0 * var, 1e-300), 0.0)
+    names = loop.outputs
+    return ExactRMS({k: float(r) for k, r in zip(names, rms)},
+                    {k: float(e) for k, e in zip(names, rel)},
+                    f"exact delays, {method}", loop.spectral_abscissa)
