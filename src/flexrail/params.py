@@ -133,6 +133,11 @@ class LQGSettings:
     Q: Mapping[str, float]
     R: tuple[float, float]
     sensor_noise: Mapping[str, float]
+    # the design model: Padé order of the wheel delays inside the Kalman filter and the
+    # regulator (the judge is always the exact-delay plant), and the controller's order
+    # after balanced truncation (0: no reduction)
+    design_pade_order: int = 2
+    controller_states: int = 0
 
 
 @dataclass(frozen=True)
@@ -232,7 +237,7 @@ def _spectrum(track: Mapping[str, Any]) -> TrackSpectrum:
 
 def _lqg(section: Mapping[str, Any]) -> LQGSettings:
     """Validate the ``[lqg]`` table (already merged over the preset's)."""
-    known = {"sensors", "Q", "R", "sensor_noise"}
+    known = {"sensors", "Q", "R", "sensor_noise", "design_pade_order", "controller_states"}
     for key in section:
         if key not in known:
             raise ParameterError(f"lqg.{key}", section[key],
@@ -273,7 +278,10 @@ def _lqg(section: Mapping[str, Any]) -> LQGSettings:
             raise ParameterError(f"lqg.sensor_noise.{s}", None,
                                  "missing: every sensor needs a noise intensity > 0")
     noise = {s: noise[s] for s in sensors}
-    return LQGSettings(tuple(sensors), q, r, noise)
+    design_order = _check_int("lqg.design_pade_order", section.get("design_pade_order", 2), 1,
+                              MAX_PADE_ORDER)
+    states = _check_int("lqg.controller_states", section.get("controller_states", 0), 0, 200)
+    return LQGSettings(tuple(sensors), q, r, noise, design_order, states)
 
 
 def _nonneg(name: str, v: Any) -> float:
@@ -323,7 +331,8 @@ def parse_override(text: str) -> tuple[str, Any]:
             return name, [s.strip() for s in raw.split(",") if s.strip()]
         return name, raw
     try:
-        value: Any = int(raw) if name in ("modes", "pade_order") else float(raw)
+        value: Any = int(raw) if name in ("modes", "pade_order", "lqg.design_pade_order",
+                                          "lqg.controller_states") else float(raw)
     except ValueError:
         try:
             value = float(raw)
@@ -352,15 +361,17 @@ def _apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> None:
                 r = list(section.get("R", [1.0, 1.0]))
                 r[int(name[-1]) - 1] = value
                 section["R"] = r
-            elif name == "lqg.sensors":
-                section["sensors"] = value
+            elif name in ("lqg.sensors", "lqg.design_pade_order", "lqg.controller_states"):
+                section[parts[1]] = value
             else:
                 raise ParameterError(name, value, "unknown LQG setting; use lqg.Q.<output>, "
-                                     "lqg.R1, lqg.R2, lqg.sensor_noise.<sensor>, lqg.sensors")
+                                     "lqg.R1, lqg.R2, lqg.sensor_noise.<sensor>, lqg.sensors, "
+                                     "lqg.design_pade_order, lqg.controller_states")
         else:
             known = [s.name for s in VEHICLE_SCHEMA] + [
                 "speed_kmh", "spectrum", "Av", "Omega_c", "Omega_s", "modes", "pade_order",
-                "lqg.Q.<output>", "lqg.R1", "lqg.R2", "lqg.sensor_noise.<sensor>", "lqg.sensors"]
+                "lqg.Q.<output>", "lqg.R1", "lqg.R2", "lqg.sensor_noise.<sensor>", "lqg.sensors",
+                "lqg.design_pade_order", "lqg.controller_states"]
             raise ParameterError(name, value, f"unknown parameter; known: {', '.join(known)}")
 
 

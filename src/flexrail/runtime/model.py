@@ -77,6 +77,13 @@ class VehicleSystems:
     actuators: tuple[str, ...]
     W: float
     values: dict[str, float]
+    track: Any = None            # flexrail.runtime.exact.TrackBlocks at these values
+
+    def exact_vehicle(self):
+        """The vehicle (16) as :class:`flexrail.runtime.exact.Vehicle` (named blocks)."""
+        from flexrail.runtime.exact import Vehicle
+        return Vehicle.of(self.vehicle, self.states, self.sensors, self.performance,
+                          self.actuators)
 
     def vehicle_statespace(self) -> control.StateSpace:
         """Vehicle (16) with inputs [ż_w, z_w, u] and outputs [z (C2), y (C1)]."""
@@ -195,7 +202,9 @@ def systems(model: GeneratedModel, params: Parameters) -> VehicleSystems:
         rows = [performance.index(s) for s in sensors]
         for mats in (veh, comb):
             mats["C1"], mats["D1"] = mats["C2"][rows].copy(), mats["D"][rows].copy()
+    from flexrail.runtime.exact import TrackBlocks
     return VehicleSystems(
         vehicle=veh, combined=comb, states=tuple(doc["states"]),
         combined_states=tuple(doc["combined"]["states"]), sensors=sensors,
-        performance=performance, actuators=tuple(doc["inputs"]["B3"]), W=W, values=values)
+        performance=performance, actuators=tuple(doc["inputs"]["B3"]), W=W, values=values,
+        track=TrackBlocks.of(model.module, values))
