@@ -1,0 +1,222 @@
+"""The controller flexrail ships: LQG on a Padé design model, judged on the exact plant.
+
+The plant of every figure has the wheel delays exact (DESIGN.md, "Track excitation").
+A finite-dimensional LQG needs a finite-dimensional model of the delays, so the
+controller is designed on a *design model*: the complete system (19) with the delays
+replaced by Padé approximants of order ``lqg.design_pade_order``, assembled numerically
+from the generated track blocks (:func:`flexrail.runtime.blocks.complete_system`).  The
+weights are chosen by :mod:`flexrail.runtime.tune` on the exact plant.
+
+Two controllers come out of one design:
+
+* ``continuous`` — the LQG of section IV of [1]_ (regulator and Kalman filter by
+  :mod:`flexrail.runtime.lqg`), optionally reduced by balanced truncation to
+  ``lqg.controller_states`` states;
+* ``discrete`` — designed in discrete time at ``dt`` (not a sampled continuous design,
+  whose fast estimator poles, near 1 kHz, make a 1 ms loop unstable): the design model
+  discretised exactly with a zero-order hold on u, the continuous cost
+  :math:`\\int z^TQz + u^TRu\\,dt` integrated exactly over a sample (Van Loan), the
+  process noise integrated exactly over a sample, the sensor noise averaged over a
+  sample (covariance V/dt); the regulator and a one-step Kalman predictor from the
+  discrete Riccati equations (scipy).  In DESIGN.md's convention (u[k] first, then y[k]
+  sampled, then the state update):
+
+  .. math::
+
+      \\hat x[k+1] = \\Phi\\hat x[k] + \\Gamma_u u[k] + L(y[k] - C_1\\hat x[k] - D_1 u[k]),
+      \\qquad u[k] = -K\\hat x[k].
+
+.. [1] K. K. Khadanga, L. H. Hyol, "Active Linear Quadratic Gaussian Secondary
+   Suspension Control of Flexible Bodied Railway Vehicle", eqs (19)-(22).
+.. [2] C. F. Van Loan, "Computing integrals involving the matrix exponential", IEEE
+   Trans. Automatic Control 23(3), 1978 (the sampled cost and noise).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from flexrail.errors import DesignError, ParameterError
+from flexrail.params import Parameters
+from flexrail.runtime.blocks import complete_system
+from flexrail.runtime.exact import LinearController
+from flexrail.runtime.lqg import LQGDesign, Plant, design_lqg
+from flexrail.runtime.model import VehicleSystems
+
+__all__ = ["DEFAULT_DT", "ControllerDesign", "design_plant", "lqg_weights",
+           "continuous_controller", "discrete_lqg", "balanced_truncation", "design_controller"]
+
+DEFAULT_DT = 1e-3     # s, the sample time of the shipped discrete controller
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerDesign:
+    """One design: the continuous and the discrete controller, and how they were made."""
+
+    continuous: LinearController
+    discrete: LinearController | None
+    plant: Plant                 # the design model
+    lqg: LQGDesign               # the continuous LQG before any reduction
+    design_pade_order: int
+    weights: dict
+    description: str
+
+    @property
+    def sensor_noise(self) -> dict[str, float]:
+        return dict(self.weights["V"])
+
+
+def design_plant(sys: VehicleSystems, order: int) -> Plant:
+    """The complete system (19) with Padé order ``order``: the LQG's design model."""
+    c = complete_system(sys.vehicle, sys.track, order)
+    sensors, perf = tuple(sys.sensors), tuple(sys.performance)
+    rows = [perf.index(s) for s in sensors]
+    nw = c["A"].shape[0] - len(sys.states)
+    states = tuple(sys.states) + ("zw1", "zw1_dot") + tuple(
+        f"d{k}_{i}" for k in (2, 3, 4) for i in range(1, order + 1))
+    if len(states) != len(sys.states) + nw:  # pragma: no cover - a property of blocks
+        raise DesignError("the design model's track states do not match its order")
+    return Plant(A=c["A"], Bw=c["B1"], Bu=c["B2"], C1=c["C2"][rows], D1=c["D"][rows],
+                 C2=c["C2"], D=c["D"], W=np.array([[float(c["W"])]]), states=states,
+                 noise_inputs=("gamma",), control_inputs=tuple(sys.actuators),
+                 measurements=sensors, performance=perf)
+
+
+def lqg_weights(params: Parameters, plant: Plant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Q (diagonal over the performance outputs), R (diagonal) and sensor intensities."""
+    lqg = params.lqg
+    Q = np.diag([lqg.Q.get(name, 0.0) for name in plant.performance])
+    R = np.diag(lqg.R)
+    V = np.array([lqg.sensor_noise[s] for s in plant.measurements])
+    return Q, R, V
+
+
+def continuous_controller(design: LQGDesign, name: str = "lqg") -> LinearController:
+    """The LQG controller y -> u: :math:`\\dot{\\hat x} = A_c\\hat x + L y`, u = -K x̂."""
+    return LinearController(design.Ac, design.Bc, -design.K,
+                            np.zeros((design.K.shape[0], design.Bc.shape[1])),
+                            design.measurements, design.control_inputs, None, name,
+                            tuple(f"xhat_{s}" for s in design.states))
+
+
+def _van_loan_cost(A, B, M, dt):
+    """:math:`\\int_0^{dt} \\Psi(t)^T M \\Psi(t)\\,dt` with
+    :math:`\\Psi(t) = e^{[A\\ B; 0\\ 0]t}` (the cost of a held input over a sample)."""
+    n, m = B.shape
+    Ab = np.zeros((n + m, n + m))
+    Ab[:n, :n], Ab[:n, n:] = A, B
+    k = n + m
+    H = np.zeros((2 * k, 2 * k))
+    H[:k, :k], H[:k, k:], H[k:, k:] = -Ab.T, M, Ab
+    E = scipy.linalg.expm(H * dt)
+    Md = E[k:, k:].T @ E[:k, k:]
+    return 0.5 * (Md + Md.T), E[k:, k:]
+
+
+def _van_loan_noise(A, G, dt):
+    """Covariance of :math:`\\int_0^{dt} e^{A(dt-s)} w(s)\\,ds` for white w of intensity
+    G (n x n): :math:`\\int_0^{dt} e^{At} G e^{A^Tt}dt`."""
+    n = A.shape[0]
+    H = np.zeros((2 * n, 2 * n))
+    H[:n, :n], H[:n, n:], H[n:, n:] = -A, G, A.T
+    E = scipy.linalg.expm(H * dt)
+    Wd = E[n:, n:].T @ E[:n, n:]
+    return 0.5 * (Wd + Wd.T)
+
+
+def discrete_lqg(plant: Plant, Q, R, V, dt: float, name: str = "lqg_discrete"
+                 ) -> LinearController:
+    """Discrete-time LQG at ``dt`` for the continuous ``plant`` (module docstring)."""
+    dt = float(dt)
+    if not (np.isfinite(dt) and 0.0 < dt <= 0.1):
+        raise ParameterError("dt", dt, "a sample time in (0, 0.1] s")
+    A, Bu, Bw, C1, D1 = plant.A, plant.Bu, plant.Bw, plant.C1, plant.D1
+    n, m = Bu.shape
+    Q, R = np.asarray(Q, dtype=float), np.asarray(R, dtype=float)
+    CD = np.hstack([plant.C2, plant.D])
+    M = CD.T @ Q @ CD
+    M[n:, n:] += R
+    Md, Psi = _van_loan_cost(A, Bu, M, dt)
+    Phi, Gu = Psi[:n, :n], Psi[:n, n:]
+    Qd, Nd, Rd = Md[:n, :n], Md[:n, n:], Md[n:, n:]
+    Wd = _van_loan_noise(A, Bw @ np.asarray(plant.W) @ Bw.T, dt)
+    Vd = np.diag(np.broadcast_to(np.asarray(V, dtype=float), (C1.shape[0],))) / dt
+    try:
+        X = scipy.linalg.solve_discrete_are(Phi, Gu, Qd, Rd, s=Nd)
+        S = scipy.linalg.solve_discrete_are(Phi.T, C1.T, Wd, Vd)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError(f"no stabilising solution of the discrete Riccati equations at "
+                          f"dt = {dt:g} s ({exc})") from None
+    K = np.linalg.solve(Rd + Gu.T @ X @ Gu, Gu.T @ X @ Phi + Nd.T)
+    L = Phi @ S @ C1.T @ np.linalg.inv(C1 @ S @ C1.T + Vd)
+    for what, Acl in (("regulator", Phi - Gu @ K), ("estimator", Phi - L @ C1)):
+        rho = float(np.max(np.abs(np.linalg.eigvals(Acl))))
+        if not rho < 1.0:
+            raise DesignError(f"the discrete {what} at dt = {dt:g} s is not stable "
+                              f"(spectral radius {rho:.6g})")
+    Ad = Phi - Gu @ K - L @ (C1 - D1 @ K)
+    return LinearController(Ad, L, -K, np.zeros((m, C1.shape[0])), plant.measurements,
+                            plant.control_inputs, dt, name,
+                            tuple(f"xhat_{s}" for s in plant.states))
+
+
+def balanced_truncation(ctrl: LinearController, order: int) -> tuple[LinearController,
+                                                                      np.ndarray]:
+    """Square-root balanced truncation of a stable continuous controller to ``order``
+    states; returns the reduced controller and all Hankel singular values.
+
+    Gramians from scipy's Lyapunov solver, Cholesky factors, SVD (Laub et al. 1987).
+    """
+    if ctrl.is_discrete:
+        raise ParameterError("controller", ctrl.name, "a continuous controller")
+    if not 0 < order <= ctrl.n_states:
+        raise ParameterError("lqg.controller_states", order,
+                             f"an integer from 1 to {ctrl.n_states} (0: no reduction)")
+    if not ctrl.is_stable:
+        raise DesignError(f"the controller {ctrl.name} is not stable: balanced truncation of "
+                          f"an unstable controller is not supported (use controller_states = 0)")
+    A, B, C = ctrl.A, ctrl.B, ctrl.C
+    Wc = scipy.linalg.solve_continuous_lyapunov(A, -B @ B.T)
+    Wo = scipy.linalg.solve_continuous_lyapunov(A.T, -C.T @ C)
+
+    def factor(W):
+        w, U = np.linalg.eigh(0.5 * (W + W.T))
+        return U * np.sqrt(np.clip(w, 0.0, None))
+    Lc, Lo = factor(Wc), factor(Wo)
+    U, hsv, Vt = np.linalg.svd(Lo.T @ Lc)
+    r = order
+    if hsv[r - 1] <= 1e-14 * hsv[0]:
+        raise DesignError(f"controller_states = {r}: the controller has only "
+                          f"{int(np.sum(hsv > 1e-14 * hsv[0]))} significant Hankel singular values")
+    S = np.diag(hsv[:r] ** -0.5)
+    T = Lc @ Vt[:r].T @ S          # x = T xr
+    Ti = S @ U[:, :r].T @ Lo.T     # xr = Ti x
+    red = LinearController(Ti @ A @ T, Ti @ B, C @ T, ctrl.D, ctrl.sensors, ctrl.actuators,
+                           None, f"{ctrl.name}_bt{r}")
+    return red, hsv
+
+
+def design_controller(params: Parameters, sys: VehicleSystems, dt: float | None = DEFAULT_DT
+                      ) -> ControllerDesign:
+    """The LQG of ``params.lqg`` on its design model: continuous (reduced if asked) and
+    discrete at ``dt`` (None: no discrete controller)."""
+    order = params.lqg.design_pade_order
+    plant = design_plant(sys, order)
+    Q, R, V = lqg_weights(params, plant)
+    lqg = design_lqg(plant, Q, R, V)
+    cont = continuous_controller(lqg)
+    desc = f"LQG on the complete system with Padé-{order} delays ({cont.n_states} states)"
+    if params.lqg.controller_states:
+        cont, _ = balanced_truncation(cont, params.lqg.controller_states)
+        desc += f", balanced truncation to {cont.n_states} states"
+    disc = None
+    if dt is not None:
+        disc = discrete_lqg(plant, Q, R, V, dt)
+        desc += f"; discrete LQG at dt = {dt:g} s ({disc.n_states} states)"
+    weights = {"Q": {n: float(Q[i, i]) for i, n in enumerate(plant.performance)},
+               "R": {u: float(R[i, i]) for i, u in enumerate(plant.control_inputs)},
+               "V": {s: float(V[i]) for i, s in enumerate(plant.measurements)}}
+    return ControllerDesign(cont, disc, plant, lqg, order, weights, desc)
