@@ -94,6 +94,52 @@ def lqg_weights(params: Parameters, plant: Plant) -> tuple[np.ndarray, np.ndarra
     return Q, R, V
 
 
+def exogenous_lqr(plant: Plant, Q, R, n_vehicle: int) -> np.ndarray:
+    """Regulator gain of (22) on a design model whose last states are exogenous.
+
+    The track states (shaping filter and Padé delays) are not moved by u and carry no
+    weight, so with A = [[A_x, A_xw], [0, A_w]], B_u = [B; 0], the Riccati solution
+    splits: P_x solves the vehicle's own Riccati equation and P_xw the Sylvester equation
+
+    .. math::
+
+        (A_x - B K_x)^T P_{xw} + P_{xw} A_w + P_x A_{xw} = 0, \qquad
+        K = R_x^{-1}[B^T P_x + N_x^T,\; B^T P_{xw}],
+
+    (the feedforward of the previewed track), the same gain as the full Riccati equation
+    at a fraction of its cost.  With cross term N = C_2ᵀQD and R_x = R + DᵀQD.
+    """
+    A, Bu, C2, D = plant.A, plant.Bu, plant.C2, plant.D
+    nx = n_vehicle
+    if np.any(Bu[nx:]) or np.any(A[nx:, :nx]) or np.any(C2[:, nx:]):
+        raise DesignError("the design model's track states are not exogenous")
+    Q, R = np.asarray(Q, dtype=float), np.asarray(R, dtype=float)
+    Ax, Axw, Aw, B = A[:nx, :nx], A[:nx, nx:], A[nx:, nx:], Bu[:nx]
+    Cx = C2[:, :nx]
+    Qx, Nx, Rx = Cx.T @ Q @ Cx, Cx.T @ Q @ D, R + D.T @ Q @ D
+    try:
+        Px = scipy.linalg.solve_continuous_are(Ax, B, 0.5 * (Qx + Qx.T), Rx, s=Nx)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError(f"no stabilising solution of the regulator Riccati equation "
+                          f"({exc})") from None
+    Kx = np.linalg.solve(Rx, B.T @ Px + Nx.T)
+    Acl = Ax - B @ Kx
+    if np.max(np.linalg.eigvals(Acl).real) >= 0.0:
+        raise DesignError("no stabilising solution of the regulator Riccati equation")
+    Pxw = scipy.linalg.solve_sylvester(Acl.T, Aw, -Px @ Axw)
+    return np.hstack([Kx, np.linalg.solve(Rx, B.T @ Pxw)])
+
+
+def lqg_controller(plant: Plant, K: np.ndarray, L: np.ndarray, name: str = "lqg"
+                   ) -> LinearController:
+    """The observer-based controller of gains K, L on ``plant``:
+    :math:`\dot{\hat x} = (A - B_uK - L(C_1 - D_1K))\hat x + L y`, u = -K x̂."""
+    Ac = plant.A - plant.Bu @ K - L @ (plant.C1 - plant.D1 @ K)
+    return LinearController(Ac, L, -K, np.zeros((K.shape[0], L.shape[1])),
+                            plant.measurements, plant.control_inputs, None, name,
+                            tuple(f"xhat_{s}" for s in plant.states))
+
+
 def continuous_controller(design: LQGDesign, name: str = "lqg") -> LinearController:
     """The LQG controller y -> u: :math:`\\dot{\\hat x} = A_c\\hat x + L y`, u = -K x̂."""
     return LinearController(design.Ac, design.Bc, -design.K,

@@ -1,18 +1,25 @@
-"""Systematic search of the LQG weights for targets on the exact (Lyapunov) RMS figures.
+"""Search of the LQG weights for the default targets, scored on the exact-delay plant.
 
-The targets of the default design (README, "The trade-off"): ``az_center`` RMS reduced
-by at least 60 %, ``pitch_acc`` by at least 50 %, the accelerations above the bogies
-(``az_front``, ``az_rear``) no worse than passive, each suspension travel at most 10 %
-above passive, and each actuator's RMS force within the paper's Table IV.  Every target
-becomes a normalised margin (> 0 when met); the search maximises the smallest margin, so
-the design it returns meets all targets with the most room: first a coarse grid over the
-logarithms of the weights, then Nelder-Mead (scipy) from the best grid point.
+The targets (DESIGN.md, "Track excitation"): ``az_center`` RMS reduced by at least 60 %,
+``pitch_acc`` by at least 50 %, the accelerations above the bogies (``az_front``,
+``az_rear``) no worse than passive, each suspension travel at most 10 % above passive,
+each actuator's RMS within the paper's Table IV.  Every target becomes a normalised margin
+(> 0 when met).  A candidate is designed on the Padé design model
+(:func:`flexrail.runtime.design.design_plant`, order ``lqg.design_pade_order``) and scored
+with :func:`flexrail.runtime.exact.exact_rms` on the vehicle with the delays exact: the
+design model is a means, never the judge.
+
+The search maximises the smallest margin: a coarse grid over the logarithms of the
+weights, then Nelder-Mead (scipy) from the best grid point.  ``front`` traces the
+trade-off between the two headline reductions with every other limit held.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -20,67 +27,44 @@ import scipy.optimize
 
 from flexrail.errors import DesignError
 from flexrail.params import LQGSettings, Parameters
-from flexrail.runtime.comparison import PAPER_TABLE_IV
-from flexrail.runtime.lqg import Plant, closed_loop, design_lqg
-from flexrail.runtime.model import GeneratedModel, load_model, systems
-from flexrail.runtime.simulate import stationary_rms
+from flexrail.runtime.design import design_plant, exogenous_lqr, lqg_controller, lqg_weights
+from flexrail.runtime.exact import exact_rms, improvement
+from flexrail.runtime.lqg import Plant, kalman_gain
+from flexrail.runtime.model import GeneratedModel, VehicleSystems, load_model, systems
 
+# Khadanga & Lee, Table IV: RMS actuator forces of their LQG, N
+PAPER_ACTUATOR_RMS = {"u1": 7892.2, "u2": 19060.0}
 TARGETS = {"az_center_reduction": 60.0, "pitch_acc_reduction": 50.0,
-           "ends_reduction": 0.0, "travel_increase": 10.0, "u1_rms": PAPER_TABLE_IV["u1"][0],
-           "u2_rms": PAPER_TABLE_IV["u2"][0]}
+           "ends_reduction": 0.0, "travel_increase": 10.0, "u1_rms": PAPER_ACTUATOR_RMS["u1"],
+           "u2_rms": PAPER_ACTUATOR_RMS["u2"]}
 
-# search variables: log10 of Q[az_center], Q[pitch_acc], Q[travel_*], Q[az_front/rear], R
-VARIABLES = ("log10_Q_az_center", "log10_Q_pitch_acc", "log10_Q_travel", "log10_Q_az_ends",
-             "log10_R")
-GRID = ((-1.0, 0.0, 1.0), (1.0, 2.0, 3.0, 4.0), (2.0, 3.0, 4.0, 5.0, 6.0), (-3.0, -1.0),
+# search variables: log10 of the weights; the grid ties front and rear (travel, forces),
+# Nelder-Mead then moves them apart
+VARIABLES = ("log10_Q_az_center", "log10_Q_pitch_acc", "log10_Q_travel_front",
+             "log10_Q_travel_rear", "log10_Q_az_ends", "log10_R1", "log10_R2")
+GRID = ((-1.0, 0.5, 2.0), (1.0, 2.5, 4.0), (3.0, 4.5, 6.0), (-3.0, -1.0),
         (-10.0, -9.0, -8.0))
 
 
 @dataclass(frozen=True)
 class Evaluation:
+    """One candidate's exact-plant figures and its margins to the targets."""
+
     weights: LQGSettings
     margins: dict[str, float]
     improvement: dict[str, float]
     actuator_rms: dict[str, float]
+    rms: dict[str, float]
 
     @property
     def worst(self) -> float:
         return min(self.margins.values())
 
 
-def settings_from(vector, base: LQGSettings) -> LQGSettings:
-    qa, qp, qt, qe, r = (10.0 ** float(v) for v in vector)
-    Q = {"az_center": qa, "pitch_acc": qp, "travel_front": qt, "travel_rear": qt,
-         "az_front": qe, "az_rear": qe}
-    return replace(base, Q=Q, R=(r, r))
-
-
-@dataclass(frozen=True, eq=False)
-class Problem:
-    """The plant of one parameter set and its passive RMS, shared by every evaluation."""
-
-    plant: Plant
-    passive: dict[str, float]
-
-    @classmethod
-    def of(cls, params: Parameters, model: GeneratedModel) -> "Problem":
-        sys = systems(model, params)
-        plant = sys.plant()
-        return cls(plant, stationary_rms(plant.passive_system(), sys.W))
-
-
-def evaluate(problem: Problem, weights: LQGSettings) -> Evaluation:
-    """Exact RMS of passive and active for ``weights``, and the margins to the targets."""
-    plant, passive = problem.plant, problem.passive
-    Q = np.diag([weights.Q.get(n, 0.0) for n in plant.performance])
-    V = np.array([weights.sensor_noise[s] for s in plant.measurements])
-    try:
-        d = design_lqg(plant, Q, np.diag(weights.R), V)
-    except DesignError:
-        return Evaluation(weights, {"design": -math.inf}, {}, {})
-    active = stationary_rms(closed_loop(plant, d), d.noise_intensity)
-    imp = {n: 100.0 * (1 - active[n] / passive[n]) for n in plant.performance}
-    margins = {
+def margins_of(passive: dict[str, float], active: dict[str, float]) -> tuple[dict, dict]:
+    """(margins, improvement %) of an active RMS against the passive one."""
+    imp = improvement(passive, active)
+    m = {
         "az_center_reduction": (imp["az_center"] - TARGETS["az_center_reduction"]) / 100,
         "pitch_acc_reduction": (imp["pitch_acc"] - TARGETS["pitch_acc_reduction"]) / 100,
         "az_front_reduction": (imp["az_front"] - TARGETS["ends_reduction"]) / 100,
@@ -90,39 +74,161 @@ def evaluate(problem: Problem, weights: LQGSettings) -> Evaluation:
         "u1_rms": 1 - active["u1"] / TARGETS["u1_rms"],
         "u2_rms": 1 - active["u2"] / TARGETS["u2_rms"],
     }
-    return Evaluation(weights, margins, imp, {u: active[u] for u in plant.control_inputs})
+    return m, imp
 
 
-def tune(params: Parameters, model: GeneratedModel | None = None,
-         maxiter: int = 300) -> Evaluation:
-    """Grid, then Nelder-Mead on the smallest margin; returns the best evaluation."""
-    problem = Problem.of(params, model or load_model())
-    base = params.lqg
+def settings_from(vector, base: LQGSettings) -> LQGSettings:
+    """Weights from a point of the search (``VARIABLES``)."""
+    qa, qp, qtf, qtr, qe, r1, r2 = (10.0 ** float(v) for v in vector)
+    Q = {"az_center": qa, "pitch_acc": qp, "travel_front": qtf, "travel_rear": qtr,
+         "az_front": qe, "az_rear": qe}
+    return replace(base, Q=Q, R=(r1, r2))
+
+
+def vector_of(weights: LQGSettings) -> np.ndarray:
+    Q = weights.Q
+    return np.log10([max(v, 1e-12) for v in (
+        Q["az_center"], Q["pitch_acc"], Q["travel_front"], Q["travel_rear"], Q["az_front"],
+        weights.R[0], weights.R[1])])
+
+
+def _grid_point(x) -> np.ndarray:
+    qa, qp, qt, qe, r = x
+    return np.array([qa, qp, qt, qt, qe, r, r], dtype=float)
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """The exact plant of one parameter set, its passive RMS and the design model."""
+
+    params: Parameters
+    sys: VehicleSystems
+    design_model: Plant
+    passive: dict[str, float]
+    kalman: np.ndarray       # the Kalman gain: it depends on the noises only, not on Q, R
+
+    @classmethod
+    def of(cls, params: Parameters, model: GeneratedModel | None = None) -> "Problem":
+        sys = systems(model or load_model(), params)
+        passive = exact_rms(sys.exact_vehicle(), sys.track).rms
+        plant = design_plant(sys, params.lqg.design_pade_order)
+        _, _, V = lqg_weights(params, plant)
+        L, _ = kalman_gain(plant.A, plant.Bw, plant.C1, plant.W, np.diag(V))
+        return cls(params, sys, plant, passive, L)
+
+
+def evaluate(problem: Problem, weights: LQGSettings) -> Evaluation:
+    """Design on the design model with ``weights``, score on the exact plant."""
+    plant = problem.design_model
+    p = replace(problem.params, lqg=weights)
+    Q, R, V = lqg_weights(p, plant)
+    try:
+        K = exogenous_lqr(plant, Q, R, len(problem.sys.states))
+        active = exact_rms(problem.sys.exact_vehicle(), problem.sys.track,
+                           lqg_controller(plant, K, problem.kalman), weights.sensor_noise,
+                           estimate_error=False).rms
+    except DesignError:
+        return Evaluation(weights, {"design": -math.inf}, {}, {}, {})
+    m, imp = margins_of(problem.passive, active)
+    return Evaluation(weights, m, imp, {u: active[u] for u in ("u1", "u2")}, active)
+
+
+class Progress:
+    """Counts evaluations and prints progress with an estimate of the time left, measured
+    from the evaluations done so far (not guessed)."""
+
+    def __init__(self, total: int, say: Callable[[str], None] | None, every: float = 2.0):
+        self.total, self.say, self.every = total, say, every
+        self.done, self.t0, self.last = 0, time.perf_counter(), -math.inf
+
+    def tick(self, best: float | None = None) -> None:
+        self.done += 1
+        now = time.perf_counter()
+        if self.say is None or now - self.last < self.every:
+            return
+        self.last = now
+        rate = self.done / max(now - self.t0, 1e-9)
+        left = max(self.total - self.done, 0) / rate
+        best_txt = "" if best is None else f", best smallest margin {best:+.3f}"
+        self.say(f"{self.done}/{self.total} designs scored on the exact plant "
+                 f"({rate:.1f}/s), about {left:.0f} s left{best_txt}")
+
+
+def tune(params: Parameters, model: GeneratedModel | None = None, maxiter: int = 300,
+         progress: Callable[[str], None] | None = None, start: LQGSettings | None = None
+         ) -> Evaluation:
+    """Grid, then Nelder-Mead on the smallest margin; returns the best evaluation.
+
+    ``start`` (default: ``params.lqg``) joins the grid as a candidate, so a tune never
+    returns worse than the weights it started from.
+    """
+    problem = Problem.of(params, model)
+    base = start or params.lqg
+    points = [vector_of(base)] + [_grid_point(x) for x in itertools.product(*GRID)]
+    bar = Progress(len(points) + maxiter + 1, progress)
     best_x, best = None, None
-    for x in itertools.product(*GRID):
+    for x in points:
         ev = evaluate(problem, settings_from(x, base))
         if best is None or ev.worst > best.worst:
-            best_x, best = np.array(x), ev
+            best_x, best = np.array(x, dtype=float), ev
+        bar.tick(best.worst)
 
     def cost(x):
-        return -evaluate(problem, settings_from(x, base)).worst
+        ev = evaluate(problem, settings_from(x, base))
+        bar.tick(best.worst)
+        return -ev.worst
 
     res = scipy.optimize.minimize(cost, best_x, method="Nelder-Mead",
-                                  options={"maxiter": maxiter, "xatol": 1e-3, "fatol": 1e-5,
-                                           "initial_simplex": best_x + 0.5 * np.vstack(
+                                  options={"maxfev": maxiter, "xatol": 1e-3, "fatol": 1e-5,
+                                           "initial_simplex": best_x + 0.3 * np.vstack(
                                                [np.zeros(len(best_x)), np.eye(len(best_x))])})
     final = evaluate(problem, settings_from(res.x, base))
     return final if final.worst >= best.worst else best
 
 
-def format_evaluation(ev: Evaluation) -> str:
-    lines = ["margins to the targets (> 0: met):"]
+def front(params: Parameters, n: int, model: GeneratedModel | None = None,
+          progress: Callable[[str], None] | None = None, maxiter: int = 120
+          ) -> list[Evaluation]:
+    """``n`` points of the trade-off between the az_center and pitch_acc reductions.
+
+    For each point the pitch weight is fixed on a log grid around the default and the
+    other weights maximise the az_center reduction with every other limit held (travel,
+    bogie-end accelerations, forces as margins that must stay >= 0).
+    """
+    problem = Problem.of(params, model)
+    base = params.lqg
+    x0 = vector_of(base)
+    pitch = np.linspace(x0[1] - 1.5, x0[1] + 1.0, n)
+    bar = Progress(n * (maxiter + 1), progress)
+    out = []
+    for qp in pitch:
+        def cost(y, qp=qp):
+            x = np.insert(y, 1, qp)
+            ev = evaluate(problem, settings_from(x, base))
+            bar.tick()
+            if not ev.improvement:
+                return 10.0
+            held = min(v for k, v in ev.margins.items()
+                       if k not in ("az_center_reduction", "pitch_acc_reduction"))
+            return -ev.improvement["az_center"] / 100 + 10.0 * max(0.0, -held)
+        res = scipy.optimize.minimize(cost, np.delete(x0, 1), method="Nelder-Mead",
+                                      options={"maxfev": maxiter, "xatol": 1e-2})
+        out.append(evaluate(problem, settings_from(np.insert(res.x, 1, qp), base)))
+    return out
+
+
+def format_evaluation(ev: Evaluation, params: Parameters) -> str:
+    """The tune's result: margins, improvements and a loadable parameter file."""
+    lines = ["margins to the targets on the exact-delay plant (> 0: met):"]
     lines += [f"  {k:<24}{v:+.3f}" for k, v in ev.margins.items()]
-    lines += ["improvement over passive (exact RMS):"]
+    lines += ["improvement over passive (exact delays, continuous controller):"]
     lines += [f"  {k:<24}{v:+.1f} %" for k, v in ev.improvement.items()]
     lines += [f"  {u:<24}{v:.0f} N RMS" for u, v in ev.actuator_rms.items()]
     w = ev.weights
-    lines += ["", "[lqg] weights for a parameter file:", "[lqg.Q]"]
+    lines += ["", "# a parameter file with these weights (flexrail run --params FILE):",
+              f'base = "{params.name}"', "", "[lqg]",
+              f"design_pade_order = {w.design_pade_order}",
+              f"controller_states = {w.controller_states}",
+              f"R = [{w.R[0]:.4g}, {w.R[1]:.4g}]", "", "[lqg.Q]"]
     lines += [f"{k} = {v:.4g}" for k, v in w.Q.items()]
-    lines += ["[lqg]", f"R = [{w.R[0]:.4g}, {w.R[1]:.4g}]"]
     return "\n".join(lines)
