@@ -200,13 +200,20 @@ def test_the_generator_designs_on_the_same_numbers_as_the_runtime():
     """
     from flexrail.derive.model import build_model
     from flexrail.params import load_parameters
-    from flexrail.runtime.controller import design_from_context, export_controller
+    from flexrail.runtime.controller import design_default, export_design, plant_from_context
+    from flexrail.runtime.model import systems
     params, model, plant, lqg = default_design()
-    exported = export_controller(plant, lqg, 1e-3, model.content_hash)
+    exported = export_design(design_default(params, systems(model, params)), model.content_hash)
     assert emitted().design_hash == exported.design_hash
+    # the generator's own numbers (model.json's) instead of the module's
     ctx = build_model(load_parameters()).to_context()
-    plant2, lqg2 = design_from_context(ctx, params)
-    other = export_controller(plant2, lqg2, 1e-3, ctx["content_hash"])
+    sys = systems(model, params)
+    comb = plant_from_context(ctx, params.lqg.sensors)
+    import dataclasses
+    vehicle = {k: np.asarray(ctx["vehicle"]["matrices"][k]) for k in sys.vehicle}
+    sys2 = dataclasses.replace(sys, vehicle=vehicle)
+    assert comb.A.shape[0] == len(sys.combined_states)
+    other = export_design(design_default(params, sys2), model.content_hash)
     for name in ("Ad", "Bd", "Cd"):
         a, b = getattr(exported, name), getattr(other, name)
         assert np.abs(a - b).max() <= 1e-7 * np.abs(a).max(), name
@@ -277,12 +284,11 @@ def test_regeneration_is_byte_identical():
     assert first == c_controller.render(copy.deepcopy(ctx))
     assert first == {f"c/{k}": v for k, v in c_files().items() if k.startswith("flexrail_lqg")}
     code = ("from flexrail.params import load_parameters\n"
-            "from flexrail.runtime.comparison import design\n"
-            "from flexrail.runtime.controller import export_controller\n"
+            "from flexrail.runtime.controller import design_default, export_design\n"
             "from flexrail.runtime.model import load_model, systems\n"
             "p, m = load_parameters(), load_model()\n"
-            "plant, lqg = design(p, systems(m, p))\n"
-            "print(export_controller(plant, lqg, 1e-3, m.content_hash).design_hash)\n")
+            "d = design_default(p, systems(m, p))\n"
+            "print(export_design(d, m.content_hash).design_hash)\n")
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1",
                PYTHONHASHSEED="123")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -315,7 +321,7 @@ def test_controller_files_say_what_they_are_and_need_only_stddef():
                          ("NXHAT", dl.n_states), ("DT", "0.001")):
         assert re.search(rf"^#define FLEXRAIL_LQG_{macro} {value}\b", h, re.M), macro
     assert f'#define FLEXRAIL_LQG_DESIGN_HASH "{dl.design_hash}"' in h
-    assert 'extern "C"' in h and "exact zero-order hold" in h
+    assert 'extern "C"' in h and "designed in discrete time" in h
     for s in dl.sensors:
         assert s in h                                 # weights and noise name each sensor
     # file-scope data is const: no mutable static or global state
@@ -431,7 +437,7 @@ int main(void)
     int i;
 
     CHECK(sizeof(flexrail_lqg_state) == NX * sizeof(double));
-    CHECK(NY == FLEXRAIL_NY && NU == FLEXRAIL_NU && NX == FLEXRAIL_NXC);
+    CHECK(NY == FLEXRAIL_NY && NU == FLEXRAIL_NU && NX > 0);
     CHECK(strcmp(FLEXRAIL_LQG_MODEL_HASH, FLEXRAIL_CONTENT_HASH) == 0);
     CHECK(strlen(FLEXRAIL_LQG_DESIGN_HASH) == 16);
     CHECK(FLEXRAIL_LQG_DT > 0.0);
@@ -482,7 +488,8 @@ int main(void)
     for (i = 0; i < NU; ++i) {
         CHECK(strcmp(flexrail_lqg_actuator_names[i], flexrail_u_names[i]) == 0);
     }
-    for (i = 0; i < NX; ++i) {
+    /* the estimator's states are those of its design model: the vehicle's come first */
+    for (i = 0; i < FLEXRAIL_NX; ++i) {
         CHECK(strlen(flexrail_complete_state_names[i]) < sizeof name - 6);
         strcpy(name, "xhat_");
         strcat(name, flexrail_complete_state_names[i]);
@@ -640,7 +647,7 @@ def test_example_controlled_vehicle_equals_a_python_replica_of_its_loop(example)
 
 def test_example_rms_matches_the_exact_stationary_rms(example):
     """300 s: controlled within 5 % of the sampled-data loop's Lyapunov RMS, passive of the
-    continuous passive vehicle's; and the controller does what it was designed for."""
+    continuous passive vehicle's."""
     from flexrail.runtime.controller import sampled_data_loop
     from flexrail.runtime.simulate import stationary_rms
     _, _, plant, _ = default_design()
@@ -651,32 +658,32 @@ def test_example_rms_matches_the_exact_stationary_rms(example):
         assert out["controlled"][name] == pytest.approx(want, rel=0.05), name
     for name in plant.performance:
         assert out["passive"][name] == pytest.approx(passive[name], rel=0.05), name
-    assert out["controlled"]["az_center"] < 0.5 * out["passive"]["az_center"]
-    assert out["controlled"]["pitch_acc"] < 0.6 * out["passive"]["pitch_acc"]
+    # the example's plant has the generated Padé-2 delays, not the exact ones the
+    # controller was tuned for (test_exact.py judges it there): it still helps here
+    assert out["controlled"]["az_center"] < out["passive"]["az_center"]
+    assert out["controlled"]["pitch_acc"] < out["passive"]["pitch_acc"]
 
 
 @needs_gcc
-def test_a_model_whose_loop_is_unstable_at_1_ms_is_generated_without_controller(workdir,
-                                                                                 capsys):
-    """N = 2, Padé 3: at 1 ms the sampled-data loop is unstable, so `generate` writes the
-    model and the passive example only, and says so; export-controller at 0.5 ms works."""
+def test_a_two_mode_model_gets_its_discrete_controller_and_builds(workdir):
+    """N = 2, Padé 3: a continuous design sampled at 1 ms was unstable here; designed in
+    discrete time the controller stabilises its design model at 1 ms, so `generate` ships it
+    and the example runs both vehicles; export-controller at 0.5 ms fits the same model."""
     from flexrail.cli import main
-    assert generated_with_controller(2, 3)[0] is None
-    files = c_files(2, 3)
-    assert "flexrail_lqg.c" not in files and "flexrail_lqg" not in files["Makefile"]
+    from flexrail.runtime.controller import sampled_data_loop
+    dl = generated_with_controller(2, 3)[0]
+    assert dl is not None and dl.dt == 1e-3
     out = workdir / "two_modes"
     assert main(["generate", "--modes", "2", "--set", "pade_order=3", "--out", str(out)]) == 0
-    err = capsys.readouterr().err
-    assert "gets no LQG controller" in err and "spectral radius" in err and err.count("\n") == 1
-    assert sorted(p.name for p in (out / "c").iterdir()) == sorted(files)
     run(["make", "CC=gcc", "CFLAGS=-O2 -Wall -Wextra -Werror -pedantic"], out / "c")
-    assert list(_parse_example(run(["./example", "1"], out / "c").stdout)) == ["passive"]
+    assert list(_parse_example(run(["./example", "1"], out / "c").stdout)) == [
+        "passive", "controlled"]
     ctl = workdir / "two_modes_ctl"
     assert main(["export-controller", "--model", str(out), "--set", "modes=2", "--set",
                  "pade_order=3", "--dt", "0.0005", "--out", str(ctl)]) == 0
     shutil.copy(out / "c" / "flexrail_model.h", ctl)
     (ctl / "fits.c").write_text('#include "flexrail_model.h"\n#include "flexrail_lqg.h"\n'
-                                "int main(void) { return FLEXRAIL_LQG_NXHAT == FLEXRAIL_NXC "
+                                "int main(void) { return FLEXRAIL_LQG_NY == FLEXRAIL_NY "
                                 "? 0 : 1; }\n")
     run([GCC, *STRICT, "-o", "fits", "fits.c", "flexrail_lqg.c"], ctl)
     run(["./fits"], ctl)

@@ -62,8 +62,12 @@ def _parser() -> argparse.ArgumentParser:
                      help="sample time of the controller (default 0.001 s)")
     exp.add_argument("--model", metavar="DIR", help="model folder from `flexrail generate` "
                      "(default: the built-in model)")
-    exp.add_argument("--out", default="controller", metavar="DIR",
-                     help="output folder (default: ./controller)")
+    exp.add_argument("--out", default=None, metavar="DIR",
+                     help="output folder of the C files (default: ./controller; with "
+                          "--json only the JSON file is written unless --out is given)")
+    exp.add_argument("--json", metavar="FILE",
+                     help="write the controller as flexrail-controller/1 JSON (continuous "
+                          "and discrete, for python-control, Octave or MATLAB)")
     return parser
 
 
@@ -157,32 +161,58 @@ def cmd_track_report(args) -> int:
 
 
 def cmd_export_controller(args) -> int:
+    args.out_given = args.out is not None
+    args.out = args.out or "controller"
     params = _load(args)
     from flexrail.params import parse_sample_time
     dt = parse_sample_time(args.dt, "--dt")
+    import json
+
     from flexrail.emit import c_controller, write
-    from flexrail.runtime.comparison import design
-    from flexrail.runtime.controller import (controller_context, export_controller,
-                                             sampled_data_loop)
-    from flexrail.runtime.lqg import closed_loop
+    from flexrail.runtime.controller import controller_context, design_default, export_design
+    from flexrail.runtime.controller_file import controller_document
+    from flexrail.runtime.exact import exact_rms, improvement
     from flexrail.runtime.model import load_model, systems
-    from flexrail.runtime.simulate import stationary_rms
     model = load_model(args.model)
-    plant, lqg = design(params, systems(model, params))
-    dlqg = export_controller(plant, lqg, dt, model.content_hash)
-    files = c_controller.render(controller_context(dlqg, model.content_hash, __version__))
-    out = Path(args.out)
-    write({rel.split("/", 1)[1]: text for rel, text in files.items()}, out)
-    print(f"wrote flexrail_lqg.h, flexrail_lqg.c to {out}/: sampled every {dlqg.dt:g} s, "
-          f"design hash {dlqg.design_hash}, model {model.content_hash} ({model.source})")
-    loop = sampled_data_loop(plant, dlqg)
-    sampled = loop.stationary_rms()
-    cont = stationary_rms(closed_loop(plant, lqg), lqg.noise_intensity)
-    print(f"stationary RMS, continuous design vs sampled at {dlqg.dt:g} s (spectral radius "
-          f"{loop.spectral_radius:.6f}):")
-    for name in loop.outputs:
-        print(f"  {name:<14}{cont[name]:12.4e}{sampled[name]:12.4e}"
-              f"{100.0 * (sampled[name] / cont[name] - 1.0):+8.1f} %")
+    sys = systems(model, params)
+    design = design_default(params, sys, dt)
+    dlqg = export_design(design, model.content_hash)
+    veh, trk = sys.exact_vehicle(), sys.track
+    passive = exact_rms(veh, trk)
+    if args.json:
+        doc = controller_document(design.continuous, design.discrete, {
+            "model": design.description, "weights": design.weights,
+            "sensor_noise": design.sensor_noise,
+            "operating_point": {"speed_kmh": params.speed_kmh,
+                                "spectrum": params.spectrum.name, "modes": params.modes},
+            "model_content_hash": model.content_hash, "c_design_hash": dlqg.design_hash})
+        target = Path(args.json)
+        write({target.name: json.dumps(doc, indent=1) + "\n"}, target.parent)
+        print(f"wrote {args.json} ({doc['format']}, design hash {doc['design']['design_hash']})")
+    if not args.json or args.out_given:
+        files = c_controller.render(controller_context(dlqg, model.content_hash, __version__))
+        out = Path(args.out)
+        write({rel.split("/", 1)[1]: text for rel, text in files.items()}, out)
+        print(f"wrote flexrail_lqg.h, flexrail_lqg.c to {out}/: sampled every {dlqg.dt:g} s, "
+              f"{dlqg.n_states} states, design hash {dlqg.design_hash}, model "
+              f"{model.content_hash} ({model.source})")
+    from flexrail.runtime.controller import sampled_data_loop
+    rho = sampled_data_loop(design.plant, dlqg).spectral_radius
+    print(f"{design.description}; sampled loop on the design model: spectral radius "
+          f"{rho:.6f}; controller alone: continuous "
+          f"{'stable' if design.continuous.is_stable else 'UNSTABLE'}, discrete "
+          f"{'stable' if design.discrete.is_stable else 'UNSTABLE'}")
+    print("exact-delay plant, reduction of the RMS over passive (%):")
+    rows = [("continuous", design.continuous), (f"discrete {dt:g} s", design.discrete)]
+    for label, ctrl in rows:
+        try:
+            res = exact_rms(veh, trk, ctrl, design.sensor_noise)
+        except (ImportError, NotImplementedError):
+            continue
+        imp = improvement(passive.rms, res.rms)
+        print(f"  {label:<16}" + "  ".join(f"{k} {v:+.1f}" for k, v in imp.items())
+              + f"  (u1 {res.rms['u1']:.0f} N, u2 {res.rms['u2']:.0f} N; method error "
+              f"{res.max_error:.1e}; controller {'stable' if ctrl.is_stable else 'UNSTABLE'})")
     return 0
 
 

@@ -33,14 +33,14 @@ def generated_files(params) -> GeneratedFiles:
     from flexrail.emit import json as json_target, python as python_target, render_all
     from flexrail.errors import DesignError
     from flexrail.runtime.controller import (DEFAULT_DT, controller_context,
-                                             design_from_rendered, export_controller)
+                                             design_default_from_rendered, export_design)
     ir = build_model(params)
     ctx = ir.to_context()
     model = {**json_target.render(ctx), **python_target.render(ctx)}
     try:
-        plant, lqg = design_from_rendered(model["model.json"], model["flexrail_model.py"],
-                                          params)
-        dlqg = export_controller(plant, lqg, DEFAULT_DT, ctx["content_hash"])
+        design = design_default_from_rendered(model["model.json"], model["flexrail_model.py"],
+                                              params, DEFAULT_DT)
+        dlqg = export_design(design, ctx["content_hash"])
     except DesignError as exc:
         return GeneratedFiles(ir, None, render_all(ir), str(exc))
     controller = controller_context(dlqg, ctx["content_hash"], __version__)

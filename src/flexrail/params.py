@@ -138,6 +138,9 @@ class LQGSettings:
     # after balanced truncation (0: no reduction)
     design_pade_order: int = 2
     controller_states: int = 0
+    # the Kalman filter is designed for kalman_noise_scale times the sensors' noise (a
+    # design knob: a slower estimator; the figures always use the physical noise)
+    kalman_noise_scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -237,7 +240,8 @@ def _spectrum(track: Mapping[str, Any]) -> TrackSpectrum:
 
 def _lqg(section: Mapping[str, Any]) -> LQGSettings:
     """Validate the ``[lqg]`` table (already merged over the preset's)."""
-    known = {"sensors", "Q", "R", "sensor_noise", "design_pade_order", "controller_states"}
+    known = {"sensors", "Q", "R", "sensor_noise", "design_pade_order", "controller_states",
+             "kalman_noise_scale"}
     for key in section:
         if key not in known:
             raise ParameterError(f"lqg.{key}", section[key],
@@ -281,7 +285,8 @@ def _lqg(section: Mapping[str, Any]) -> LQGSettings:
     design_order = _check_int("lqg.design_pade_order", section.get("design_pade_order", 2), 1,
                               MAX_PADE_ORDER)
     states = _check_int("lqg.controller_states", section.get("controller_states", 0), 0, 200)
-    return LQGSettings(tuple(sensors), q, r, noise, design_order, states)
+    scale = _positive("lqg.kalman_noise_scale", section.get("kalman_noise_scale", 1.0))
+    return LQGSettings(tuple(sensors), q, r, noise, design_order, states, scale)
 
 
 def _nonneg(name: str, v: Any) -> float:
@@ -361,17 +366,19 @@ def _apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> None:
                 r = list(section.get("R", [1.0, 1.0]))
                 r[int(name[-1]) - 1] = value
                 section["R"] = r
-            elif name in ("lqg.sensors", "lqg.design_pade_order", "lqg.controller_states"):
+            elif name in ("lqg.sensors", "lqg.design_pade_order", "lqg.controller_states",
+                          "lqg.kalman_noise_scale"):
                 section[parts[1]] = value
             else:
                 raise ParameterError(name, value, "unknown LQG setting; use lqg.Q.<output>, "
                                      "lqg.R1, lqg.R2, lqg.sensor_noise.<sensor>, lqg.sensors, "
-                                     "lqg.design_pade_order, lqg.controller_states")
+                                     "lqg.design_pade_order, lqg.controller_states, "
+                                     "lqg.kalman_noise_scale")
         else:
             known = [s.name for s in VEHICLE_SCHEMA] + [
                 "speed_kmh", "spectrum", "Av", "Omega_c", "Omega_s", "modes", "pade_order",
                 "lqg.Q.<output>", "lqg.R1", "lqg.R2", "lqg.sensor_noise.<sensor>", "lqg.sensors",
-                "lqg.design_pade_order", "lqg.controller_states"]
+                "lqg.design_pade_order", "lqg.controller_states", "lqg.kalman_noise_scale"]
             raise ParameterError(name, value, f"unknown parameter; known: {', '.join(known)}")
 
 

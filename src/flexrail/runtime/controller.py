@@ -60,13 +60,17 @@ from flexrail.params import Parameters, parse_sample_time
 from flexrail.runtime.lqg import LQGDesign, Plant
 from flexrail.runtime.simulate import zoh_discretise
 
-__all__ = ["EMIT_DIGITS", "DEFAULT_DT", "METHOD", "DiscreteLQG", "SampledDataLoop",
+__all__ = ["EMIT_DIGITS", "DEFAULT_DT", "METHOD", "DISCRETE_DESIGN", "DiscreteLQG",
+           "SampledDataLoop", "export_design", "design_default",
            "discretise_controller", "sampled_data_loop", "export_controller",
            "plant_from_context", "design_from_context", "design_from_rendered",
            "controller_context"]
 
 EMIT_DIGITS = 12          # significant digits of every emitted coefficient
 DEFAULT_DT = 1e-3         # s, the sample time of generated/c/flexrail_lqg.c
+DISCRETE_DESIGN = ("LQG designed in discrete time: the Pade design model, its cost and its "
+                   "noises discretised exactly with a zero-order hold on u; regulator and "
+                   "one-step Kalman predictor from the discrete Riccati equations")
 METHOD = ("exact zero-order hold of the continuous LQG controller (measurements y held "
           "over each step): [[Ad, Bd], [0, I]] = expm([[Ac, Bc], [0, 0]] dt), Cd = -K, Dd = 0")
 
@@ -284,20 +288,20 @@ def sampled_data_loop(plant: Plant, dlqg: DiscreteLQG, V=None) -> SampledDataLoo
     Only Dd = 0 is supported (the zero-order-hold controller).
     """
     if tuple(plant.measurements) != dlqg.sensors or tuple(plant.control_inputs) != \
-            dlqg.actuators or len(plant.states) != dlqg.n_states:
+            dlqg.actuators:
         raise ParameterError("controller", dlqg.design_hash,
-                             f"sensors {list(dlqg.sensors)}, actuators {list(dlqg.actuators)}"
-                             f" and {dlqg.n_states} states must match the plant's")
+                             f"sensors {list(dlqg.sensors)} and actuators "
+                             f"{list(dlqg.actuators)} must match the plant's")
     if np.any(dlqg.Dd):
         raise DesignError("sampled_data_loop needs Dd = 0 (zero-order-hold controller)")
     dt = dlqg.dt
     n, q, r = plant.A.shape[0], plant.Bw.shape[1], plant.C1.shape[0]
-    m = plant.Bu.shape[1]
+    m, nc = plant.Bu.shape[1], dlqg.n_states
     Phi, G = zoh_discretise(plant.A, np.hstack([plant.Bw, plant.Bu]), dt)
     Gw, Gu = G[:, :q], G[:, q:]
     Ad, Bd, Cd = dlqg.Ad, dlqg.Bd, dlqg.Cd
     A = np.block([[Phi, Gu @ Cd], [Bd @ plant.C1, Ad + Bd @ plant.D1 @ Cd]])
-    B = np.block([[Gw, np.zeros((n, r))], [np.zeros((n, q)), Bd]])
+    B = np.block([[Gw, np.zeros((n, r))], [np.zeros((nc, q)), Bd]])
     C = np.block([[plant.C2, plant.D @ Cd], [np.zeros((m, n)), Cd]])
     if V is None:
         V = [dlqg.weights["V"][s] for s in dlqg.sensors]
@@ -331,6 +335,44 @@ def export_controller(plant: Plant, design: LQGDesign, dt: float,
                           f"stabilise the vehicle (closed-loop spectral radius {rho:.6g} >= 1); "
                           f"use a shorter --dt")
     return dlqg
+
+
+def export_design(design, model_content_hash: str) -> DiscreteLQG:
+    """The discrete controller of a :class:`flexrail.runtime.design.ControllerDesign` as the
+    generated C holds it: rounded to :data:`EMIT_DIGITS` digits, its sampled loop on the
+    design model checked stable (the exact-plant figures are the runtime's job)."""
+    from threadpoolctl import threadpool_limits
+    c = design.discrete
+    if c is None:
+        raise DesignError("the design has no discrete controller (dt None)")
+    with threadpool_limits(limits=1):
+        return _export_design(design, c, model_content_hash)
+
+
+def _export_design(design, c, model_content_hash: str) -> DiscreteLQG:
+    dlqg = DiscreteLQG(c.A, c.B, c.C, c.D, c.dt, c.sensors, c.actuators, c.states,
+                       model_content_hash, design.weights, DISCRETE_DESIGN).rounded(EMIT_DIGITS)
+    rho = sampled_data_loop(design.plant, dlqg).spectral_radius
+    if not rho < 1.0:
+        raise DesignError(f"the discrete LQG at dt = {dlqg.dt:g} s does not stabilise the "
+                          f"design model (closed-loop spectral radius {rho:.6g} >= 1)")
+    return dlqg
+
+
+def design_default(params: Parameters, sys, dt: float = DEFAULT_DT):
+    """The shipped controller of ``params`` for the model ``sys``
+    (:func:`flexrail.runtime.design.design_controller`), computed with one BLAS thread.
+
+    The discrete Riccati equations of the 52-state design amplify last-bit differences
+    beyond the 12 printed digits, and a multi-threaded BLAS sums in an order that depends
+    on the thread count: one thread makes the coefficients (and so ``generate``'s files)
+    the same on every run of a machine, whatever OPENBLAS_NUM_THREADS says.
+    """
+    from threadpoolctl import threadpool_limits
+
+    from flexrail.runtime.design import design_controller
+    with threadpool_limits(limits=1):
+        return design_controller(params, sys, dt)
 
 
 # ---------------------------------------------------------------- from the generator
@@ -397,6 +439,21 @@ def design_from_rendered(model_json: str, module_text: str,
                  "exec"), module.__dict__)
     model = GeneratedModel("the model being generated", doc, module)
     return design(params, systems(model, params))
+
+
+def design_default_from_rendered(model_json: str, module_text: str, params: Parameters,
+                                 dt: float = DEFAULT_DT):
+    """:func:`design_default` on a rendered model (what ``flexrail generate`` ships): the
+    same generated code evaluated at ``params``, so the numbers are ``flexrail run``'s."""
+    import types
+
+    from flexrail.runtime.model import GeneratedModel, systems
+    doc = json.loads(model_json)
+    module = types.ModuleType(f"flexrail_model_{doc['generator']['content_hash']}")
+    exec(compile(module_text, f"<flexrail_model.py {doc['generator']['content_hash']}>",
+                 "exec"), module.__dict__)
+    model = GeneratedModel("the model being generated", doc, module)
+    return design_default(params, systems(model, params), dt)
 
 
 def _json_float(v: float) -> float:

@@ -66,6 +66,7 @@ class ControllerDesign:
 
     @property
     def sensor_noise(self) -> dict[str, float]:
+        """The physical sensor noise intensities (what the figures use)."""
         return dict(self.weights["V"])
 
 
@@ -86,11 +87,12 @@ def design_plant(sys: VehicleSystems, order: int) -> Plant:
 
 
 def lqg_weights(params: Parameters, plant: Plant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Q (diagonal over the performance outputs), R (diagonal) and sensor intensities."""
+    """Q (diagonal over the performance outputs), R (diagonal) and the sensor intensities
+    the Kalman filter is designed for (``kalman_noise_scale`` times the physical ones)."""
     lqg = params.lqg
     Q = np.diag([lqg.Q.get(name, 0.0) for name in plant.performance])
     R = np.diag(lqg.R)
-    V = np.array([lqg.sensor_noise[s] for s in plant.measurements])
+    V = lqg.kalman_noise_scale * np.array([lqg.sensor_noise[s] for s in plant.measurements])
     return Q, R, V
 
 
@@ -103,8 +105,8 @@ def exogenous_lqr(plant: Plant, Q, R, n_vehicle: int) -> np.ndarray:
 
     .. math::
 
-        (A_x - B K_x)^T P_{xw} + P_{xw} A_w + P_x A_{xw} = 0, \qquad
-        K = R_x^{-1}[B^T P_x + N_x^T,\; B^T P_{xw}],
+        (A_x - B K_x)^T P_{xw} + P_{xw} A_w + P_x A_{xw} = 0, \\qquad
+        K = R_x^{-1}[B^T P_x + N_x^T,\\; B^T P_{xw}],
 
     (the feedforward of the previewed track), the same gain as the full Riccati equation
     at a fraction of its cost.  With cross term N = C_2ᵀQD and R_x = R + DᵀQD.
@@ -133,7 +135,7 @@ def exogenous_lqr(plant: Plant, Q, R, n_vehicle: int) -> np.ndarray:
 def lqg_controller(plant: Plant, K: np.ndarray, L: np.ndarray, name: str = "lqg"
                    ) -> LinearController:
     """The observer-based controller of gains K, L on ``plant``:
-    :math:`\dot{\hat x} = (A - B_uK - L(C_1 - D_1K))\hat x + L y`, u = -K x̂."""
+    :math:`\\dot{\\hat x} = (A - B_uK - L(C_1 - D_1K))\\hat x + L y`, u = -K x̂."""
     Ac = plant.A - plant.Bu @ K - L @ (plant.C1 - plant.D1 @ K)
     return LinearController(Ac, L, -K, np.zeros((K.shape[0], L.shape[1])),
                             plant.measurements, plant.control_inputs, None, name,
@@ -264,5 +266,8 @@ def design_controller(params: Parameters, sys: VehicleSystems, dt: float | None 
         desc += f"; discrete LQG at dt = {dt:g} s ({disc.n_states} states)"
     weights = {"Q": {n: float(Q[i, i]) for i, n in enumerate(plant.performance)},
                "R": {u: float(R[i, i]) for i, u in enumerate(plant.control_inputs)},
-               "V": {s: float(V[i]) for i, s in enumerate(plant.measurements)}}
+               "V": {s: float(params.lqg.sensor_noise[s]) for s in plant.measurements}}
+    if params.lqg.kalman_noise_scale != 1.0:
+        desc += (f"; Kalman filter designed for {params.lqg.kalman_noise_scale:g} x the "
+                 f"sensor noise")
     return ControllerDesign(cont, disc, plant, lqg, order, weights, desc)

@@ -229,6 +229,7 @@ def format_evaluation(ev: Evaluation, params: Parameters) -> str:
               f'base = "{params.name}"', "", "[lqg]",
               f"design_pade_order = {w.design_pade_order}",
               f"controller_states = {w.controller_states}",
+              f"kalman_noise_scale = {w.kalman_noise_scale:g}",
               f"R = [{w.R[0]:.4g}, {w.R[1]:.4g}]", "", "[lqg.Q]"]
     lines += [f"{k} = {v:.4g}" for k, v in w.Q.items()]
     return "\n".join(lines)
