@@ -716,13 +716,19 @@ def test_export_controller_bad_dt_is_one_line_and_exit_2(dt, tmp_path, capsys):
     assert "(0, 0.1]" in err and not out.exists()
 
 
-def test_export_controller_unstable_dt_is_one_line_and_exit_2(tmp_path, capsys):
+def test_export_controller_at_20_ms_is_designed_in_discrete_time(tmp_path, capsys):
+    """A continuous design sampled at 20 ms does not stabilise the vehicle (the old
+    exporter refused it); designed in discrete time at 20 ms it does."""
     from flexrail.cli import main
+    from flexrail.runtime.controller import discretise_controller, sampled_data_loop
+    _, model, plant, lqg = default_design()
+    sampled = discretise_controller(lqg, 0.02, model_content_hash=model.content_hash)
+    assert sampled_data_loop(plant, sampled).spectral_radius > 1.0
     out = tmp_path / "ctl"
-    assert main(["export-controller", "--dt", "0.02", "--out", str(out)]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "does not stabilise" in err and "--dt" in err
-    assert not out.exists()
+    assert main(["export-controller", "--dt", "0.02", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    rho = float(text.split("spectral radius ")[1].split(";")[0])
+    assert rho < 1.0 and (out / "flexrail_lqg.h").exists()
 
 
 def test_export_controller_bad_parameter_is_one_line_and_exit_2(tmp_path, capsys):
