@@ -21,6 +21,12 @@ def _add_params(p: argparse.ArgumentParser) -> None:
                    help="override one parameter (repeatable), e.g. --set Ks=400000")
 
 
+def _add_c_prefix(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--c-prefix", default="flexrail", metavar="NAME",
+                   help="start of every exported C name, macro, type and C file name "
+                        "(NAME_model.h, NAME_state_space, NAME_NX; default: flexrail)")
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="flexrail", description="Flexible-bodied railway vehicle model generator "
@@ -35,6 +41,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="output folder (default: ./generated)")
     gen.add_argument("--check", action="store_true",
                      help="render into memory and fail with a diff if DIR differs")
+    _add_c_prefix(gen)
 
     run = sub.add_parser("run", help="LQG design and the passive-versus-active comparison")
     _add_params(run)
@@ -56,7 +63,7 @@ def _parser() -> argparse.ArgumentParser:
     _add_params(rep)
 
     exp = sub.add_parser("export-controller",
-                         help="the discrete LQG controller as C99 (flexrail_lqg.h, .c)")
+                         help="the discrete LQG controller as C99 (NAME_lqg.h, .c)")
     _add_params(exp)
     exp.add_argument("--dt", default="0.001", metavar="SECONDS",
                      help="sample time of the controller (default 0.001 s)")
@@ -64,6 +71,7 @@ def _parser() -> argparse.ArgumentParser:
                      "(default: the built-in model)")
     exp.add_argument("--out", default="controller", metavar="DIR",
                      help="output folder (default: ./controller)")
+    _add_c_prefix(exp)
     return parser
 
 
@@ -73,10 +81,12 @@ def _load(args):
 
 
 def cmd_generate(args) -> int:
+    from flexrail.emit.c import c_prefix
+    prefix = c_prefix(args.c_prefix)
     params = _load(args)
     from flexrail.emit import write
     from flexrail.generation import generated_files
-    ir, dlqg, files, note = generated_files(params)
+    ir, dlqg, files, note = generated_files(params, prefix)
     out = Path(args.out)
     if note:
         print(f"flexrail generate: {out}/c/ gets no LQG controller ({note}); make one with "
@@ -89,7 +99,7 @@ def cmd_generate(args) -> int:
     from flexrail.runtime.summary import model_summary
     print(model_summary(ir.vehicle.states, ir.modes, ir.vehicle.matrices["A"]))
     if dlqg is not None:
-        print(f"LQG controller: c/flexrail_lqg.h, .c, sampled every {dlqg.dt:g} s "
+        print(f"LQG controller: c/{prefix}_lqg.h, .c, sampled every {dlqg.dt:g} s "
               f"(design hash {dlqg.design_hash})")
     return 0
 
@@ -157,6 +167,8 @@ def cmd_track_report(args) -> int:
 
 
 def cmd_export_controller(args) -> int:
+    from flexrail.emit.c import c_prefix
+    prefix = c_prefix(args.c_prefix)
     params = _load(args)
     from flexrail.params import parse_sample_time
     dt = parse_sample_time(args.dt, "--dt")
@@ -170,10 +182,11 @@ def cmd_export_controller(args) -> int:
     model = load_model(args.model)
     plant, lqg = design(params, systems(model, params))
     dlqg = export_controller(plant, lqg, dt, model.content_hash)
-    files = c_controller.render(controller_context(dlqg, model.content_hash, __version__))
+    files = c_controller.render(controller_context(dlqg, model.content_hash, __version__),
+                                prefix)
     out = Path(args.out)
     write({rel.split("/", 1)[1]: text for rel, text in files.items()}, out)
-    print(f"wrote flexrail_lqg.h, flexrail_lqg.c to {out}/: sampled every {dlqg.dt:g} s, "
+    print(f"wrote {prefix}_lqg.h, {prefix}_lqg.c to {out}/: sampled every {dlqg.dt:g} s, "
           f"design hash {dlqg.design_hash}, model {model.content_hash} ({model.source})")
     loop = sampled_data_loop(plant, dlqg)
     sampled = loop.stationary_rms()

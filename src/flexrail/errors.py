@@ -27,3 +27,17 @@ class ModelError(FlexrailError):
 
 class DesignError(FlexrailError):
     """The LQG design failed (no stabilising Riccati solution, unobservable sensors, ...)."""
+
+
+class OptionError(FlexrailError, ValueError):
+    """A command or generator option (not a model parameter) has a value that is not allowed."""
+
+    def __init__(self, name: str, value: object, allowed: str) -> None:
+        self.name = name
+        self.value = value
+        self.allowed = allowed
+        super().__init__(f"option '{name}' = {value!r}: {allowed}")
+
+
+class DerivationError(FlexrailError):
+    """The symbolic derivation met a case it cannot handle (a structure, a degenerate mode)."""

@@ -21,13 +21,14 @@ class GeneratedFiles(NamedTuple):
     note: str                 # why there is no controller ("" when there is one)
 
 
-def generated_files(params) -> GeneratedFiles:
+def generated_files(params, c_prefix: str = "flexrail") -> GeneratedFiles:
     """The model derived by SymPy and, beside it, the LQG controller sampled at 1 ms.
 
     The controller is designed on the rendered model module evaluated at ``params`` (no
     SymPy; the numbers ``flexrail run`` and ``flexrail export-controller`` use).  When
     that design fails, or its sampled-data loop at 1 ms is unstable (a structure with
     faster modes), the model is generated without the controller and ``note`` says why.
+    ``c_prefix`` starts every exported C name and C file name.
     """
     from flexrail.derive.model import build_model
     from flexrail.emit import json as json_target, python as python_target, render_all
@@ -42,6 +43,6 @@ def generated_files(params) -> GeneratedFiles:
                                           params)
         dlqg = export_controller(plant, lqg, DEFAULT_DT, ctx["content_hash"])
     except DesignError as exc:
-        return GeneratedFiles(ir, None, render_all(ir), str(exc))
+        return GeneratedFiles(ir, None, render_all(ir, c_prefix=c_prefix), str(exc))
     controller = controller_context(dlqg, ctx["content_hash"], __version__)
-    return GeneratedFiles(ir, dlqg, render_all(ir, controller=controller), "")
+    return GeneratedFiles(ir, dlqg, render_all(ir, controller, c_prefix), "")

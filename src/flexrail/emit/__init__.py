@@ -22,14 +22,16 @@ def header(ctx: Mapping, comment: str = "") -> str:
             f"{ctx['content_hash']}; do not edit. Regenerate with `flexrail generate`.")
 
 
-def render_all(ir: ModelIR, controller: Mapping | None = None) -> dict[str, str]:
+def render_all(ir: ModelIR, controller: Mapping | None = None,
+               c_prefix: str = "flexrail") -> dict[str, str]:
     """Render every target for a model: ``{relative path: text}``, nothing written.
 
     ``controller`` is the JSON-safe context of a discrete LQG controller designed for this
     model (:func:`flexrail.runtime.controller.controller_context`; the CLI designs it).
     With it, ``c/`` also holds ``flexrail_lqg.{h,c}``, the build files compile them into
     the library and the example runs the controlled vehicle too; without it ``c/`` holds
-    the model and the passive example only.
+    the model and the passive example only.  ``c_prefix`` starts every exported C name
+    and C file name (:func:`flexrail.emit.c.c_prefix`).
     """
     from flexrail.emit import c, c_controller, json, markdown, python
     ctx = ir.to_context()
@@ -41,9 +43,9 @@ def render_all(ir: ModelIR, controller: Mapping | None = None) -> dict[str, str]
         raise FlexrailError(f"the LQG controller {controller['design_hash']} was designed for "
                             f"the model {controller['content_hash']}, not for "
                             f"{ctx['content_hash']}")
-    files.update(c.render(ctx, controller))
+    files.update(c.render(ctx, controller, c_prefix))
     if controller is not None:
-        files.update(c_controller.render(controller))
+        files.update(c_controller.render(controller, c_prefix))
     return dict(sorted(files.items()))
 
 

@@ -2,7 +2,9 @@
 
 What the generated C takes from acados and CasADi (STYLE.md): the caller owns every array,
 nothing is allocated, there is no mutable global or static state (so every function is
-reentrant), every exported name carries the ``flexrail_`` / ``FLEXRAIL_`` prefix, the
+reentrant), every exported name (function, type, table, macro) and file name carries the
+prefix (``--c-prefix``, default ``flexrail``: ``flexrail_state_space``, ``FLEXRAIL_NX``,
+``flexrail_model.h``, after acados), so models of several structures link into one program; the
 header has ``extern "C"`` guards, and the files say which licence applies to them (MIT, as
 the project).
 
@@ -23,12 +25,13 @@ from typing import Any, Mapping
 
 from flexrail.emit import header
 from flexrail.emit.templating import render_template
-from flexrail.errors import FlexrailError
+from flexrail.errors import FlexrailError, OptionError
 
 # (template, output relative to generated/, comment leader of the header line)
+# (``{prefix}`` is the C prefix)
 FILES: tuple[tuple[str, str, str], ...] = (
-    ("flexrail_model.h.j2", "c/flexrail_model.h", "// "),
-    ("flexrail_model.c.j2", "c/flexrail_model.c", "// "),
+    ("flexrail_model.h.j2", "c/{prefix}_model.h", "// "),
+    ("flexrail_model.c.j2", "c/{prefix}_model.c", "// "),
     ("example_main.c.j2", "c/example_main.c", "// "),
     ("CMakeLists.txt.j2", "c/CMakeLists.txt", "# "),
     ("Makefile.j2", "c/Makefile", "# "),
@@ -52,18 +55,22 @@ _C_KEYWORDS = frozenset("""
 # local names the templates use beside the parameters and temporaries
 _LOCALS = frozenset("""
     p x zw zw_dot u gamma_noise xdot A B1 B2 B3 C1 D1 C2 D W rc k
-    xv zwv zwdv uv flexrail_real
+    xv zwv zwdv uv
     """.split())
 
 # Which argument of the derivative multiplies which input matrix (eqs 16 and 19).
 _VEHICLE_VECTORS = {"A": "xv", "B1": "zwdv", "B2": "zwv", "B3": "uv"}
 _COMPLETE_VECTORS = {"A": "xv", "B1": "gamma_noise", "B2": "uv"}
 
-# Geometric rules between parameters, mirroring flexrail.params._check_vehicle.
+DEFAULT_PREFIX = "flexrail"
+_PREFIX = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,31}")
+
+# Geometric rules between parameters, mirroring flexrail.params._check_vehicle.  Macro
+# names here and below go without the C prefix: the templates print ``<PREFIX>_<macro>``.
 GEOMETRY = (
-    {"macro": "FLEXRAIL_E_LB_GEOMETRY", "name": "Lb", "test": "p->Lb < p->L / 2.0",
+    {"macro": "E_LB_GEOMETRY", "name": "Lb", "test": "p->Lb < p->L / 2.0",
      "message": "parameter 'Lb' must be < L/2 (each bogie centre must lie on the car body)"},
-    {"macro": "FLEXRAIL_E_LW_GEOMETRY", "name": "Lw", "test": "p->Lw < p->Lb",
+    {"macro": "E_LW_GEOMETRY", "name": "Lw", "test": "p->Lw < p->Lb",
      "message": "parameter 'Lw' must be < Lb (the bogies would overlap)"},
 )
 
@@ -74,23 +81,48 @@ _CALL = re.compile(r"(?<![\w.])([A-Za-z_]\w*)\(")
 _PRODUCT = re.compile(r"^-?[\w.]+(?:[*/][\w.]+)*$")
 
 
-def render(ctx: Mapping, controller: Mapping | None = None) -> dict[str, str]:
+def c_prefix(name: str) -> str:
+    """``name`` if it may start every exported C name (``<name>_model.h``, ``<NAME>_NX``).
+
+    A letter, then letters, digits or ``_``, at most 32 characters, not ending in ``_``
+    and not a C keyword; otherwise :class:`~flexrail.errors.OptionError` names the rule.
+    """
+    if not isinstance(name, str) or not _PREFIX.fullmatch(name) or name.endswith("_") \
+            or name in _C_KEYWORDS or name.upper() in _C_KEYWORDS:
+        raise OptionError("--c-prefix", name, "must be a C identifier: a letter, then up to "
+                          "31 letters, digits or '_', not ending in '_' and not a C keyword")
+    return name
+
+
+def prefixes(prefix: str) -> dict[str, str]:
+    """The template variables of a C prefix: ``prefix`` (names) and ``PREFIX`` (macros)."""
+    prefix = c_prefix(prefix)
+    return {"prefix": prefix, "PREFIX": prefix.upper()}
+
+
+def render(ctx: Mapping, controller: Mapping | None = None,
+           prefix: str = DEFAULT_PREFIX) -> dict[str, str]:
     """The model's files of ``generated/c/``: ``{relative path: text}``, nothing written.
 
     With a ``controller`` context (:mod:`flexrail.emit.c_controller` renders its own
-    files) the build files and the example include the LQG controller.
+    files) the build files and the example include the LQG controller.  ``prefix``
+    starts every exported C name and file name (:func:`c_prefix`).
     """
-    model = c_model(ctx)
+    names = prefixes(prefix)
+    model = c_model(ctx, prefix)
     lqg = None if controller is None else {
         "design_hash": controller["design_hash"], "dt": f"{float(controller['dt']):g}"}
-    return {out: render_template(template, header=header(ctx, comment=comment), lqg=lqg,
-                                 **model)
+    return {out.format(prefix=prefix): render_template(
+                template, header=header(ctx, comment=comment), lqg=lqg, **names, **model)
             for template, out, comment in FILES}
 
 
 # ---------------------------------------------------------------- the model as C sees it
-def c_model(ctx: Mapping) -> dict[str, Any]:
-    """Everything the C templates print, derived from the context alone (JSON-safe)."""
+def c_model(ctx: Mapping, prefix: str = DEFAULT_PREFIX) -> dict[str, Any]:
+    """Everything the C templates print, derived from the context alone (JSON-safe).
+
+    ``prefix`` is only checked against: no parameter or temporary may start with it.
+    """
     veh, comb = ctx["vehicle"], ctx["combined"]
     params = [_parameter(p) for p in ctx["parameters"]]
     macros = [p["macro"] for p in params] + [g["macro"] for g in GEOMETRY]
@@ -114,7 +146,7 @@ def c_model(ctx: Mapping) -> dict[str, Any]:
         ("NZ", "performance outputs z = C2 x + D u"), ("NY", "sensors y = C1 x + D1 u"),
         ("NXC", "states of the complete system (eq. 19)"),
         ("NGAMMA", "white-noise inputs gamma of the track"),
-        ("N_PARAMS", "fields of flexrail_params"))]
+        ("N_PARAMS", f"fields of {prefix}_params"))]
     shapes = {
         "vehicle": {"A": ("NX", "NX"), "B1": ("NX", "NW"), "B2": ("NX", "NW"),
                     "B3": ("NX", "NU"), "C1": ("NY", "NX"), "D1": ("NY", "NU"),
@@ -127,7 +159,7 @@ def c_model(ctx: Mapping) -> dict[str, Any]:
     programs = {}
     for key, system in (("vehicle", veh), ("combined", comb)):
         code = system["code"]["c"]
-        _check_program(code, key, extra=(ctx["noise_intensity_code"]["c"],)
+        _check_program(code, key, prefix, extra=(ctx["noise_intensity_code"]["c"],)
                        if key == "combined" else ())
         mats = {m["name"]: m for m in code["matrices"]}
         for name, (r, c) in shapes[key].items():
@@ -156,10 +188,10 @@ def c_model(ctx: Mapping) -> dict[str, Any]:
         "complete_derivatives": _derivative_function(ccode, cmats, _COMPLETE_VECTORS,
                                                      dims["NXC"], groups, True),
     }
-    errors = ([{"macro": "FLEXRAIL_OK", "message": "flexrail: no error"}]
+    errors = ([{"macro": "OK", "message": "flexrail: no error"}]
               + [{"macro": p["macro"], "message": p["message"]} for p in params]
               + [{"macro": g["macro"], "message": g["message"]} for g in GEOMETRY]
-              + [{"macro": "FLEXRAIL_E_NULL",
+              + [{"macro": "E_NULL",
                   "message": "a required pointer argument is NULL"}])
     for code, e in enumerate(errors):
         e["code"] = code
@@ -206,7 +238,7 @@ def _parameter(p: Mapping) -> dict[str, Any]:
         "name": name, "unit": p["unit"], "description": p["description"],
         "comment": c_comment(f"{p['unit']}: {p['description']}"),
         "value": _literal(float(p["value"])), "test": test, "group": p["group"],
-        "macro": f"FLEXRAIL_E_{name.upper()}",
+        "macro": f"E_{name.upper()}",
         "message": f"parameter '{name}' ({p['description']}) {allowed}",
     }
 
@@ -235,16 +267,17 @@ def identifiers(code: str) -> list[str]:
     return _IDENT.findall(code)
 
 
-def _check_program(code: Mapping, what: str, extra: tuple[str, ...] = ()) -> None:
+def _check_program(code: Mapping, what: str, prefix: str,
+                   extra: tuple[str, ...] = ()) -> None:
     declared = set(code["parameters"])
     for name in code["parameters"]:
-        _check_name(name, what, "parameter")
+        _check_name(name, what, "parameter", prefix)
     for t in code["temporaries"]:
         for ident in identifiers(t["code"]):
             if ident not in declared and ident not in MATH_NAMES:
                 raise FlexrailError(f"{what} C code: temporary {t['name']} reads undeclared "
                                     f"'{ident}'")
-        _check_name(t["name"], what, "temporary")
+        _check_name(t["name"], what, "temporary", prefix)
         declared.add(t["name"])
     codes = [e["code"] for m in code["matrices"] for e in m["entries"]] + list(extra)
     for text in codes:
@@ -253,9 +286,9 @@ def _check_program(code: Mapping, what: str, extra: tuple[str, ...] = ()) -> Non
                 raise FlexrailError(f"{what} C code: a matrix entry reads undeclared '{ident}'")
 
 
-def _check_name(name: str, what: str, kind: str) -> None:
+def _check_name(name: str, what: str, kind: str, prefix: str) -> None:
     if name in _C_KEYWORDS or name in _MATH_RESERVED or name in _LOCALS \
-            or name.startswith(("flexrail", "FLEXRAIL")):
+            or name.startswith((prefix, prefix.upper())):
         raise FlexrailError(f"{what} C code: {kind} name '{name}' collides with a C keyword, "
                             "a <math.h> name or a name of the generated function")
 
@@ -281,8 +314,7 @@ def _matrix_function(code, mats, names, shapes, groups, complete, noise=None) ->
     for name in names:
         m = mats[name]
         out.append({"name": name, "rows": m["rows"], "cols": m["cols"],
-                    "rows_macro": f"FLEXRAIL_{shapes[name][0]}",
-                    "cols_macro": f"FLEXRAIL_{shapes[name][1]}",
+                    "rows_macro": shapes[name][0], "cols_macro": shapes[name][1],
                     "entries": [{"index": f"{e['i']}*{m['cols']} + {e['j']}",
                                  "code": e["code"]} for e in m["entries"]]})
     texts = [e["code"] for m in out for e in m["entries"]]

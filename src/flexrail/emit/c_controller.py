@@ -2,8 +2,9 @@
 
 The same rules as the model's C (:mod:`flexrail.emit.c`, after acados and CasADi): the
 caller owns the controller state (a small struct), nothing is allocated, there is no
-mutable global or static state (every function is reentrant), every exported name carries
-the ``flexrail_lqg_`` / ``FLEXRAIL_LQG_`` prefix, the header has ``extern "C"`` guards, the
+mutable global or static state (every function is reentrant), every exported name and the
+file names carry the C prefix and ``lqg`` (``flexrail_lqg_step``, ``FLEXRAIL_LQG_NY``,
+``flexrail_lqg.h`` for the default prefix ``flexrail``), the header has ``extern "C"`` guards, the
 files say that they are MIT licensed, and the library needs ``<stddef.h>`` only.
 
 The input is the JSON-safe context of :func:`flexrail.runtime.controller.controller_context`
@@ -19,14 +20,15 @@ import re
 import textwrap
 from typing import Any, Mapping
 
-from flexrail.emit.c import c_comment, c_string, wrap_pieces
+from flexrail.emit.c import DEFAULT_PREFIX, c_comment, c_string, prefixes, wrap_pieces
 from flexrail.emit.templating import render_template
 from flexrail.errors import FlexrailError
 
 # (template, output relative to generated/, comment leader of the header line)
+# (``{prefix}`` is the C prefix)
 FILES: tuple[tuple[str, str, str], ...] = (
-    ("flexrail_lqg.h.j2", "c/flexrail_lqg.h", "// "),
-    ("flexrail_lqg.c.j2", "c/flexrail_lqg.c", "// "),
+    ("flexrail_lqg.h.j2", "c/{prefix}_lqg.h", "// "),
+    ("flexrail_lqg.c.j2", "c/{prefix}_lqg.c", "// "),
 )
 
 _HASH = re.compile(r"[0-9a-f]{16}")
@@ -44,10 +46,16 @@ def header(ctx: Mapping, comment: str = "") -> str:
             f"Regenerate with `flexrail generate` or `flexrail export-controller`.")
 
 
-def render(ctx: Mapping) -> dict[str, str]:
-    """The controller's files: ``{relative path: text}``, nothing written."""
+def render(ctx: Mapping, prefix: str = DEFAULT_PREFIX) -> dict[str, str]:
+    """The controller's files: ``{relative path: text}``, nothing written.
+
+    ``prefix`` starts every exported C name and file name (:func:`flexrail.emit.c.c_prefix`);
+    it must be the prefix of the model's C the controller is compiled with.
+    """
+    names = prefixes(prefix)
     model = c_controller(ctx)
-    return {out: render_template(template, header=header(ctx, comment=comment), **model)
+    return {out.format(prefix=prefix): render_template(
+                template, header=header(ctx, comment=comment), **names, **model)
             for template, out, comment in FILES}
 
 
@@ -120,9 +128,9 @@ def c_controller(ctx: Mapping) -> dict[str, Any]:
         [f"{w['name']} {float(w['value']):g}" for w in ws])}
         for k, ws in sorted(ctx["weights"].items(), key=lambda kv: "QRV".find(kv[0]))]
     if any(v != 0.0 for row in mats["Dd"] for v in row):
-        raise FlexrailError("controller Dd is not zero: flexrail_lqg_step computes u[k] from "
-                            "the state alone (zero-order hold)")
-    # a multiply and an add per coefficient, as the loops of flexrail_lqg_step do them
+        raise FlexrailError("controller Dd is not zero: the generated <prefix>_lqg_step "
+                            "computes u[k] from the state alone (zero-order hold)")
+    # a multiply and an add per coefficient, as the loops of <prefix>_lqg_step do them
     flops = 2 * (nu * nx + nx * nx + nx * ny)
     return {
         "version": ctx["version"], "content_hash": ctx["content_hash"],

@@ -14,7 +14,7 @@ import re
 from pathlib import Path
 from typing import Mapping
 
-NUMERIC_FILES = ("c/flexrail_lqg.c", "c/flexrail_lqg.h")
+NUMERIC_FILES = re.compile(r"c/[A-Za-z]\w*_lqg\.[ch]")     # c/<prefix>_lqg.c, .h
 CONTROLLER_RTOL = 1e-6
 
 _TABLE = re.compile(r"(=\s*\{)([^{}]*)(\};)")
@@ -55,7 +55,7 @@ def differences(files: Mapping[str, str], out: str | Path) -> list[str]:
     for rel, text in files.items():
         path = out / rel
         old = path.read_text(encoding="utf-8") if path.exists() else ""
-        if old == text or (rel in NUMERIC_FILES and path.exists()
+        if old == text or (NUMERIC_FILES.fullmatch(rel) and path.exists()
                            and numerically_equal(old, text)):
             continue
         if not path.exists():
