@@ -27,6 +27,7 @@ import mpmath
 import sympy as sp
 
 from flexrail.derive.symbols import EI, L, muI, rho
+from flexrail.errors import DerivationError
 
 lam = sp.Symbol("lambda", positive=True)
 xi = sp.Symbol("xi", nonnegative=True)
@@ -68,8 +69,8 @@ def characteristic_equation() -> sp.Expr:
                               sp.sin(lam) ** 2: 1 - sp.cos(lam) ** 2}))
     expr = sp.expand(det / -2)
     expected = sp.cosh(lam) * sp.cos(lam) - 1
-    if sp.expand(expr - expected) != 0:  # pragma: no cover - guards the derivation
-        raise AssertionError(f"unexpected characteristic equation {expr}")
+    if sp.expand(expr - expected) != 0:
+        raise DerivationError(f"unexpected characteristic equation {expr}")
     return expected
 
 
@@ -80,8 +81,8 @@ def mode_shape_symbolic() -> sp.Expr:
     The fourth condition holds exactly when λ solves :func:`characteristic_equation`.
     """
     null = boundary_condition_matrix()[:3, :].nullspace()
-    if len(null) != 1:  # pragma: no cover
-        raise AssertionError("boundary conditions do not leave a one-dimensional null space")
+    if len(null) != 1:
+        raise DerivationError("boundary conditions do not leave a one-dimensional null space")
     vec = [sp.together(c / null[0][0]) for c in null[0]]
     return sp.expand(sum(c * f for c, f in zip(vec, (
         sp.cosh(lam * xi), sp.sinh(lam * xi), sp.cos(lam * xi), sp.sin(lam * xi)))))
@@ -155,7 +156,7 @@ def check_modes(modes: tuple[FreeFreeMode, ...], tol: float = 1e-20) -> dict[str
 
     Checks ∫Y_m² dξ = 1, ∫Y_m dξ = 0 (orthogonal to bounce), ∫(ξ - ½)Y_m dξ = 0 (to pitch),
     ∫Y_m Y_n dξ = 0 (m ≠ n) and ∫Y_m'' Y_n'' dξ = λ_m⁴ δ_mn (the modal stiffness).
-    Returns the largest residual of each kind; raises AssertionError past ``tol``.
+    Returns the largest residual of each kind; raises :class:`~flexrail.errors.DerivationError` past ``tol``.
     """
     residual = {"norm": 0.0, "bounce": 0.0, "pitch": 0.0, "cross": 0.0, "curvature": 0.0}
     with mpmath.workdps(DIGITS + 5):
@@ -179,8 +180,8 @@ def check_modes(modes: tuple[FreeFreeMode, ...], tol: float = 1e-20) -> dict[str
                                         abs(quad(lambda u: Ydd(u) * Ydd2(u), [0, 1])) / lm**4)
     worst = {k: float(v) for k, v in residual.items()}
     bad = {k: v for k, v in worst.items() if v > tol}
-    if bad:  # pragma: no cover - guards the derivation
-        raise AssertionError(f"mode shapes fail normalisation/orthogonality: {bad}")
+    if bad:
+        raise DerivationError(f"mode shapes fail normalisation/orthogonality: {bad}")
     return worst
 
 

@@ -15,7 +15,7 @@ import sympy as sp
 from sympy.printing.c import C99CodePrinter
 from sympy.printing.numpy import NumPyPrinter
 
-from flexrail.errors import FlexrailError
+from flexrail.errors import DerivationError
 
 
 @dataclass(frozen=True)
@@ -32,7 +32,7 @@ def check_free_symbols(exprs, declared: set[str], what: str) -> None:
     for expr in exprs:
         for sym in sorted(expr.free_symbols, key=str):
             if sym.name not in declared:
-                raise FlexrailError(
+                raise DerivationError(
                     f"symbol '{sym.name}' in {what} is not a declared parameter "
                     f"(declared: {', '.join(sorted(declared))})")
 
@@ -142,8 +142,8 @@ def print_program(program: MatrixProgram, language: str) -> dict:
     elif language == "c":
         printer = _CPrinter()
         doprint = printer.doprint
-    else:  # pragma: no cover
-        raise ValueError(language)
+    else:
+        raise DerivationError(f"code language {language!r}: 'python' or 'c'")
     temps = [(sym.name, doprint(expr)) for sym, expr in program.temporaries]
     mats = []
     for name, shape, cells in program.matrices:

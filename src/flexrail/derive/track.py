@@ -22,6 +22,7 @@ import mpmath
 import sympy as sp
 
 from flexrail.derive.symbols import Av, Lb, Lw, Omega_c, Omega_s, V, s
+from flexrail.errors import DerivationError, ParameterError
 
 Omega = sp.Symbol("Omega", positive=True)
 omega = sp.Symbol("omega", positive=True)
@@ -62,15 +63,15 @@ def shaping_filter() -> ShapingFilter:
     num, den = sp.fraction(St_s)
     roots = sp.roots(sp.Poly(den, s))
     stable = sorted((r for r in roots if sp.ask(sp.Q.negative(r))), key=sp.default_sort_key)
-    if len(stable) != 2:  # pragma: no cover
-        raise AssertionError(f"expected two stable roots, found {stable}")
+    if len(stable) != 2:
+        raise DerivationError(f"expected two stable roots, found {stable}")
     stable_poly = sp.expand(sp.prod([s - r for r in stable]))
     dc = stable_poly.subs(s, 0)
     H = dc / stable_poly
     # W/π |H(jω)|² = S_t(ω): the ratio is a constant, and that constant is W/π.
     ratio = sp.cancel(sp.expand(temporal_psd() / (H * H.subs(s, -s)).subs(s, sp.I * omega)))
-    if ratio.has(omega):  # pragma: no cover
-        raise AssertionError("the spectral factor does not reproduce S_t")
+    if ratio.has(omega):
+        raise DerivationError("the spectral factor does not reproduce S_t")
     W = sp.pi * ratio
     coeffs = sp.Poly(stable_poly, s).all_coeffs()  # s^2 + c1 s + c0
     c1, c0 = coeffs[1], coeffs[2]
@@ -88,7 +89,7 @@ def pade_coefficients(n: int) -> tuple[tuple[sp.Rational, ...], tuple[sp.Rationa
     equations in the 2n + 1 unknown coefficients, solved exactly.
     """
     if n < 1:
-        raise ValueError("Padé order must be >= 1")
+        raise ParameterError("pade_order", n, "must be an integer >= 1")
     ncoef = sp.symbols(f"n0:{n + 1}")
     dcoef = (sp.Integer(1),) + sp.symbols(f"d1:{n + 1}")
     N = sum(c * p**i for i, c in enumerate(ncoef))
@@ -121,8 +122,8 @@ def pade_poles(n: int, digits: int = 30) -> tuple[list[sp.Float], list[tuple[sp.
                                  maxsteps=400, extraprec=400)
         real, pairs = [], []
         for r in roots:
-            if r.real >= 0:  # pragma: no cover - a property of the Padé table
-                raise AssertionError(f"Padé order {n}: pole {r} not in the left half plane")
+            if r.real >= 0:  # a property of the Padé table
+                raise DerivationError(f"Padé order {n}: pole {r} not in the left half plane")
             if abs(mpmath.im(r)) <= mpmath.mpf(10) ** (-digits) * abs(r):
                 real.append(-mpmath.re(r))
             elif mpmath.im(r) > 0:

@@ -23,6 +23,7 @@ import sympy as sp
 
 from flexrail.derive.beam import FreeFreeMode, bending_modes, modal_projection
 from flexrail.derive.symbols import Cp, Cs, Ib, It, Kp, Ks, L, Lb, Lw, Mb, Mt
+from flexrail.errors import DerivationError
 from flexrail.params import DEFAULT_MEASUREMENTS, PERFORMANCE_OUTPUTS, SIGNALS
 
 RIGID_STATES = ("z1", "z2", "z111", "z112", "z121", "z122")
@@ -270,8 +271,9 @@ class VehicleModel:
         C = sp.Matrix([ss["A"][r, :] for r in acc_rows])
         D = sp.Matrix([ss["B3"][r, :] for r in acc_rows])
         for key in ("B1", "B2"):  # the body is not connected to the wheels
-            assert all(ss[key][acc_rows[i], j] == 0 for i in (0, 1)
-                       for j in range(4)), "car body acceleration depends on the wheels"
+            if any(ss[key][acc_rows[i], j] != 0 for i in (0, 1) for j in range(4)):
+                raise DerivationError(f"the car body's acceleration depends on the wheels "
+                                      f"through {key}: the body would touch the track")
         return C, D, n
 
     def outputs(self, names) -> tuple[sp.Matrix, sp.Matrix]:
@@ -314,9 +316,14 @@ class VehicleModel:
             "az_front": lambda: body_acc("l1"),
             "az_rear": lambda: body_acc("l2"),
         }
-        assert set(catalogue) == set(SIGNALS)
+        if set(catalogue) != set(SIGNALS):
+            raise DerivationError(f"the output catalogue {sorted(catalogue)} differs from "
+                                  f"the schema's signals {sorted(SIGNALS)}")
         rows_C, rows_D = [], []
         for name in names:
+            if name not in catalogue:
+                raise DerivationError(f"output signal {name!r} is not in the catalogue; "
+                                      f"known: {', '.join(catalogue)}")
             C, D = catalogue[name]()
             rows_C.append(C.applyfunc(sp.expand))
             rows_D.append(D.applyfunc(sp.expand))
