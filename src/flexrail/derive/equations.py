@@ -1,80 +1,224 @@
-"""The derived equations (1)-(19) as LaTeX, in the paper's numbering, for derivation.md."""
+"""The derived equations (1)-(19) as LaTeX, in the paper's numbering, for derivation.md.
+
+Written for a reader who checks the model against the paper: matrices are printed as
+matrices (M, C, K and the input matrices of (8)-(15); the blocks of (16) and (19)) in the
+paper's symbols, accelerations as z̈, constants exact (√3, 1/12) where they are exact
+numbers, and every line shorter than :data:`flexrail.derive.display.WIDTH` characters
+(:mod:`flexrail.derive.display`).  Nothing here is computed for the model: every matrix is
+the one :mod:`flexrail.derive.vehicle` and :mod:`flexrail.derive.track` derived, only shown.
+"""
 
 from __future__ import annotations
+
+from dataclasses import replace
+from typing import Mapping
 
 import sympy as sp
 
 from flexrail.derive import beam, track
-from flexrail.derive.display import latex
-from flexrail.derive.symbols import Cs, Ks, L, t
+from flexrail.derive.display import equation, latex, matrix, tex_name, wrap
+from flexrail.derive.symbols import L, Lb, t
 from flexrail.ir import Equation
 
 
-def _eq(lhs, rhs) -> str:
-    return latex(sp.Eq(lhs, rhs, evaluate=False))
+def _vector(names) -> str:
+    return r"\begin{bmatrix} " + " & ".join(names) + r" \end{bmatrix}^T"
 
 
-def derivation_equations(vm, tm, mats) -> tuple[Equation, ...]:
-    """Each equation as SymPy prints it; the numbers are the paper's."""
+def _lambda_symbol(index: int) -> sp.Symbol:
+    return sp.Symbol(f"lambda_{index}", positive=True)
+
+
+def _with_lambda(expr, modes):
+    """Floats of ``expr`` that are r·λ_m^k (k = 1..4, r = 1, 1/2, 2) written as such.
+
+    The modal stiffness EI λ⁴/L³ comes out of the projection as 500.5639... EI/L³; shown
+    with the symbol it reads as derived.  Any other float is left alone.
+    """
+    if isinstance(expr, sp.MatrixBase):
+        return expr.applyfunc(lambda e: _with_lambda(e, modes))
+    subs = {}
+    for f in expr.atoms(sp.Float):
+        for mode in modes:
+            lam = sp.Float(mode.lam, 30)
+            for k in (4, 3, 2, 1):
+                for r in (sp.Integer(1), sp.Rational(1, 2), sp.Integer(2)):
+                    if abs(f - r * lam**k) <= sp.Float("1e-20") * abs(f):
+                        subs.setdefault(f, r * _lambda_symbol(mode.index) ** k)
+    return expr.xreplace(subs)
+
+
+def derivation_equations(vm, tm, mats, values: Mapping[str, float] | None = None
+                         ) -> tuple[Equation, ...]:
+    """Each derived equation as a reader sees it; the numbers are the paper's.
+
+    ``values`` (parameter name -> value) adds the preset's numbers where a symbol stands
+    for a number a reader wants to see (Y_m(l_j)).
+    """
+    eqs = [Equation("1", "Euler-Bernoulli beam with Kelvin-Voigt damping",
+                    (wrap(latex(beam.pde())),)),
+           _modal_expansion(), _beam(vm), _projection(vm)]
+    eqs.append(_connecting_forces(vm, values))
+    eqs.append(_energies(vm))
+    eqs.append(_equations_of_motion(vm))
+    eqs.append(_state_space(vm))
+    eqs.append(Equation("17", "wheel delays", tuple(
+        equation(sp.Symbol(f"zeta_{k + 1}"), z) for k, z in enumerate(track.wheel_delays()))))
+    eqs.append(_track(tm))
+    eqs.append(_complete(tm))
+    return tuple(replace(e, latex=tuple(wrap(text) for text in e.latex)) for e in eqs)
+
+
+def _modal_expansion() -> Equation:
     x = sp.Symbol("x")
-    eqs: list[Equation] = [Equation("1", "Euler-Bernoulli beam with Kelvin-Voigt damping",
-                                    (latex(beam.pde()),))]
     zb, thb = sp.symbols("z_b theta_b")
-    Ym = sp.Function("Y_m")(x)
-    qm = sp.Function("q_m")(t)
-    eqs.append(Equation("2", "modal expansion", (
-        _eq(sp.Function("z")(x, t), zb + (x - L / 2) * thb
-            + sp.Sum(Ym * qm, (sp.Symbol("m"), 1, sp.Symbol("N")))),)))
-    char = beam.characteristic_equation()
-    rows = [latex(beam.boundary_condition_matrix()),
-            _eq(char, 0),
-            _eq(sp.Function("Y")(beam.xi), beam.mode_shape_symbolic())]
-    rows += [f"\\lambda_{m.index} = {m.lam},\\ \\sigma_{m.index} = {m.sigma}" for m in vm.modes]
-    eqs.append(Equation("3", "free-free boundary conditions, characteristic equation, "
-                        "mode shape (ξ = x/L, λ = βL)", tuple(rows)))
-    proj = [beam.modal_projection(m) for m in vm.modes]
-    eqs.append(Equation("4-7", "Galerkin projection: modal mass, damping, stiffness", tuple(
-        f"m_{p.mode.index} = {latex(p.mass)},\\ c_{p.mode.index} = {latex(p.damping)},\\ "
-        f"k_{p.mode.index} = {latex(p.stiffness)},\\ \\omega_{p.mode.index} = "
-        f"{latex(p.omega)},\\ \\xi_{p.mode.index} = {latex(p.zeta)}" for p in proj)))
+    Ym, qm = sp.Function("Y_m")(x), sp.Function("q_m")(t)
+    return Equation("2", "modal expansion", (equation(
+        sp.Function("z")(x, t),
+        zb + (x - L / 2) * thb + sp.Sum(Ym * qm, (sp.Symbol("m"), 1, sp.Symbol("N")))),))
+
+
+def _beam(vm) -> Equation:
+    rows = [matrix(beam.boundary_condition_matrix(), r"\mathrm{BC}"),
+            equation(beam.characteristic_equation(), 0),
+            equation(sp.Function("Y")(beam.xi), beam.mode_shape_symbolic())]
+    for m in vm.modes:
+        rows.append(rf"\lambda_{{{m.index}}} = {latex(m.lam)},\quad "
+                    rf"\sigma_{{{m.index}}} = {latex(m.sigma)}")
+    lam, sig = sp.symbols("lambda sigma", positive=True)
+    xi = beam.xi
+    stable = ((1 - sig) / 2 * sp.exp(lam * xi) + (1 + sig) / 2 * sp.exp(-lam * xi)
+              + sp.cos(lam * xi) - sig * sp.sin(lam * xi))
+    textbook = sp.cosh(lam * xi) + sp.cos(lam * xi) - sig * (sp.sinh(lam * xi)
+                                                            + sp.sin(lam * xi))
+    if sp.simplify((stable - textbook).rewrite(sp.exp)) != 0:   # the same function
+        from flexrail.errors import DerivationError
+        raise DerivationError("the evaluated form of the mode shape differs from (3)")
+    rows.append(equation(sp.Function("Y_m")(xi), textbook.subs(
+        {lam: sp.Symbol("lambda_m"), sig: sp.Symbol("sigma_m")})))
+    return Equation("3", "free-free boundary conditions, characteristic equation, "
+                    "mode shape (ξ = x/L, λ = βL, σ = (cosh λ − cos λ)/(sinh λ − sin λ))",
+                    tuple(rows))
+
+
+def _projection(vm) -> Equation:
+    rows = []
+    for mode in vm.modes:
+        i = mode.index
+        p = beam.modal_projection(replace(mode, lam=_lambda_symbol(i)))
+        rows.append(wrap(
+            rf"m_{{{i}}} = {latex(p.mass)},\quad c_{{{i}}} = {latex(p.damping)},\quad "
+            rf"k_{{{i}}} = {latex(p.stiffness)},\quad \omega_{{{i}}} = {latex(p.omega)},\quad "
+            rf"\xi_{{{i}}} = {latex(p.zeta)}"))
+    return Equation("4-7", "Galerkin projection: modal mass, damping, stiffness, "
+                    "frequency and damping ratio of each bending mode", tuple(rows))
+
+
+def _connecting_forces(vm, values) -> Equation:
+    from flexrail.derive.symbols import Cs, Ks
     sec, _ = vm._elongations(vm.coordinates, vm.wheel_inputs[0])
     secd, _ = vm._elongations(vm.velocities, vm.wheel_inputs[1])
-    forces = [_eq(sp.Symbol(f"f_{j + 1}"), -Ks * sec[j] - Cs * secd[j] - vm.actuator_inputs[j])
-              for j in range(2)]
-    forces += [_eq(sym, expr) for sym, expr in vm.shape_definitions]
-    eqs.append(Equation("8-9", "connecting forces at l1 = L/2 - Lb, l2 = L/2 + Lb "
-                        "(opposite pitch signs; both actuators)", tuple(forces)))
-    eqs.append(Equation("energies", "kinetic, potential and dissipation energies",
-                        (_eq(sp.Symbol("T"), vm.kinetic_energy),
-                         _eq(sp.Symbol("V"), vm.potential_energy),
-                         _eq(sp.Symbol("R"), vm.dissipation))))
-    eqs.append(Equation("10-15", "equations of motion (Lagrange), body and bogies",
-                        tuple(latex(e) for e in vm.equations_of_motion())))
-    xs = [sp.Symbol(n) for n in vm.state_names]
-    xdot = mats["A"] * sp.Matrix(xs) + mats["B1"] * sp.Matrix(
-        [sp.Symbol(f"zw{k}_dot") for k in range(1, 5)]) + mats["B2"] * sp.Matrix(
-        [sp.Symbol(f"zw{k}") for k in range(1, 5)]) + mats["B3"] * sp.Matrix(sp.symbols("u1 u2"))
-    rows = [_eq(sp.Symbol(f"\\dot{{{n}}}"), sp.collect(sp.expand(e), [Ks, Cs]))
-            for n, e in zip(vm.state_names, xdot)]
-    eqs.append(Equation("16", "state equations in the variables of Table III", tuple(rows)))
-    eqs.append(Equation("17", "wheel delays", tuple(
-        _eq(sp.Symbol(f"zeta_{k + 1}"), z) for k, z in enumerate(track.wheel_delays()))))
+    rows = [equation(sp.Symbol(f"f_{j + 1}"), -Ks * sec[j] - Cs * secd[j]
+                     - vm.actuator_inputs[j]) for j in range(2)]
+    subs = {} if values is None else {sp.Symbol(k, positive=True): v for k, v in values.items()}
+    for (sym, expr), (key, at) in zip(vm.shape_definitions, [
+            (k, a) for k, a in vm.points.items() for _ in vm.modes]):
+        m = int(sym.name[1:].split("_")[0])
+        row = f"{tex_name(sym.name)} = Y_{{{m}}}\\left({latex(sp.expand(at / L))}\\right)"
+        if subs:
+            row += rf" = {float(expr.xreplace(subs)):.6f}\ \mathrm{{(preset)}}"
+        rows.append(row)
+    return Equation("8-9", "connecting forces at l₁ = L/2 − L_b, l₂ = L/2 + L_b "
+                    "(opposite pitch signs; both actuators) and the mode shapes there", tuple(rows))
+
+
+def _energies(vm) -> Equation:
+    return Equation("energies", "kinetic, potential and dissipation energies", tuple(
+        equation(sp.Symbol(name), _with_lambda(e, vm.modes)) for name, e in (
+            ("T", vm.kinetic_energy), ("V", vm.potential_energy), ("R", vm.dissipation))))
+
+
+def _coordinates(vm) -> list[str]:
+    return [tex_name(c.name) for c in vm.coordinates]
+
+
+def _compact(M: sp.MatrixBase) -> sp.MatrixBase:
+    return M.applyfunc(lambda e: sp.factor(e) if e != 0 else e)
+
+
+def _equations_of_motion(vm) -> Equation:
+    q = _coordinates(vm)
+    ddq = [tex_name(c.name + "_ddot") for c in vm.coordinates]
+    dq = [tex_name(c.name + "_dot") for c in vm.coordinates]
+    F = vm.input_matrices
+    rows = [
+        r"M \ddot{q} + C \dot{q} + K q = F_{z} z_w + F_{\dot z} \dot{z}_w + F_u u,\quad "
+        rf"q = {_vector(q)},\ \ddot q = {_vector(ddq)}",
+        r"z_w = " + _vector([tex_name(w.name) for w in vm.wheel_inputs[0]])
+        + r",\ \dot{z}_w = " + _vector([tex_name(w.name) for w in vm.wheel_inputs[1]])
+        + r",\ u = " + _vector([tex_name(u.name) for u in vm.actuator_inputs])
+        + rf",\ \dot q = {_vector(dq)}",
+        matrix(_with_lambda(vm.mass_matrix, vm.modes), "M"),
+        matrix(_compact(_with_lambda(vm.damping_matrix, vm.modes)), "C"),
+        matrix(_compact(_with_lambda(vm.stiffness_matrix, vm.modes)), "K"),
+        matrix(_compact(F["zw"]), "F_{z}"),
+        matrix(_compact(F["zw_dot"]), r"F_{\dot z}"),
+        matrix(_compact(F["u"]), "F_u"),
+    ]
+    return Equation("10-15", "equations of motion (Lagrange) of body, bogies and bending "
+                    "modes: mass, damping and stiffness matrices and the inputs", tuple(rows))
+
+
+def _state_space(vm) -> Equation:
+    T = vm.transformation
+    n = len(vm.coordinates)
+    r = [tex_name(s) for s in vm.state_names if not s.endswith("_dot")]
+    state = [tex_name(s) for s in vm.state_names]
+    rows = [
+        r"\dot x = A x + B_1 \dot{z}_w + B_2 z_w + B_3 u,\quad x = " + _vector(state),
+        wrap(r"x = P \begin{bmatrix} r \\ \dot r \end{bmatrix},\ r = T q = " + _vector(r)
+             + r",\quad A = P \begin{bmatrix} 0 & I \\ -T M^{-1} K T^{-1} & "
+             r"-T M^{-1} C T^{-1} \end{bmatrix} P^T,"),
+        r"B_1 = P \begin{bmatrix} 0 \\ T M^{-1} F_{\dot z} \end{bmatrix},\ "
+        r"B_2 = P \begin{bmatrix} 0 \\ T M^{-1} F_{z} \end{bmatrix},\ "
+        r"B_3 = P \begin{bmatrix} 0 \\ T M^{-1} F_u \end{bmatrix}",
+        matrix(T, "T"),
+    ]
+    rows.append(r"\textrm{P puts } (r, \dot r) \textrm{ in the order of Table III: "
+                r"rigid positions, rigid velocities, then each } q_m, \dot q_m")
+    G = T * sp.diag(*[1 / vm.mass_matrix[i, i] for i in range(n)])
+    Tinv = T.inv()
+    for name, M in (("K", vm.stiffness_matrix), ("C", vm.damping_matrix)):
+        shown = _compact(_with_lambda((G * M * Tinv).applyfunc(sp.expand), vm.modes))
+        rows.append(matrix(shown, rf"T M^{{-1}} {name} T^{{-1}}"))
+    return Equation("16", "state equations in the variables of Table III (block form)",
+                    tuple(rows))
+
+
+def _track(tm) -> Equation:
     f = track.shaping_filter()
     n = (len(tm.states) - 2) // 3   # Padé order: n states for each of wheels 2-4
-    num, den = track.pade_coefficients(n)
-    tau = sp.Symbol("tau")
-    eqs.append(Equation("18", "track spectrum, shaping filter, white-noise intensity, Padé delay",
-                        (_eq(sp.Function("S")(track.Omega), track.spatial_psd()),
-                         _eq(sp.Function("S_t")(track.omega), track.temporal_psd()),
-                         _eq(sp.Function("H")(sp.Symbol("s")), f.H),
-                         _eq(sp.Symbol("W"), f.W),
-                         _eq(sp.exp(-sp.Symbol("s") * tau),
-                             track.pade_transfer_function(n, tau)))))
-    eqs.append(Equation("19", "complete system", (
+    tau = sp.Symbol("tau", positive=True)
+    A, B, C, D = track.pade_realisation(n, tau)
+    s = sp.Symbol("s")
+    return Equation("18", "track spectrum, shaping filter, white-noise intensity, Padé delay "
+                    f"of order {n} and its realisation (a cascade of all-pass sections)", (
+        equation(sp.Function("S")(track.Omega), track.spatial_psd()),
+        equation(sp.Function("S_t")(track.omega), track.temporal_psd()),
+        equation(sp.Function("H")(s), f.H),
+        equation(sp.Symbol("W"), f.W),
+        equation(sp.exp(-s * tau), track.pade_transfer_function(n, tau)),
+        wrap(matrix(A, r"A_\tau") + r",\quad " + matrix(B, r"B_\tau") + r",\quad "
+             + matrix(C, r"C_\tau") + rf",\quad D_\tau = {latex(D)}"),
+    ))
+
+
+def _complete(tm) -> Equation:
+    return Equation("19", "complete system", (
         r"\tilde A = \begin{bmatrix} A & B_1 C_w A_w + B_2 C_w \\ 0 & A_w \end{bmatrix},\ "
         r"\tilde B_1 = \begin{bmatrix} B_1 C_w B_w \\ B_w \end{bmatrix},\ "
-        r"\tilde B_2 = \begin{bmatrix} B_3 \\ 0 \end{bmatrix},\ "
+        r"\tilde B_2 = \begin{bmatrix} B_3 \\ 0 \end{bmatrix},",
         r"\tilde C_1 = \begin{bmatrix} C_1 & 0 \end{bmatrix},\ "
-        r"\tilde C_2 = \begin{bmatrix} C_2 & 0 \end{bmatrix}",
-        "A_w = " + latex(tm.Aw), "B_w = " + latex(tm.Bw), "C_w = " + latex(tm.Cw))))
-    return tuple(eqs)
+        r"\tilde C_2 = \begin{bmatrix} C_2 & 0 \end{bmatrix},\quad "
+        r"x_w = " + _vector([tex_name(s) for s in tm.states]),
+        matrix(tm.Aw, "A_w"), matrix(tm.Bw, "B_w"), matrix(tm.Cw, "C_w")))

@@ -79,7 +79,7 @@ def build_model(params: Parameters) -> ModelIR:
         for s in schema)
     spectrum = {"name": params.spectrum.name, "source": params.spectrum.source,
                 "speed_kmh": params.speed_kmh}
-    equations = derivation_equations(vm, tm, mats)
+    equations = derivation_equations(vm, tm, mats, values)
     return ModelIR(__version__, params.name, params.modes, params.pade_order, spectrum, pinfo,
                    tuple(modes), vehicle, combined, W, W_code, equations)
 
