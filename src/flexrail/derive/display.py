@@ -77,9 +77,8 @@ def _simple(value: sp.Float) -> sp.Expr:
                 and abs(guess.numerator) < 10**6:
             root = exact_value if power == 1 else sp.sign(x) * sp.sqrt(exact_value)
             return root
-    text = format(float(value), f".{DISPLAY_DIGITS}g")           # 1e-08, 4.73004074486
-    shown = text.split("e")[0].replace("-", "").replace(".", "").lstrip("0")
-    return sp.Float(text, max(len(shown), 1))
+    # a double's precision, so that exact() of this float leaves it as it is
+    return sp.Float(format(float(value), f".{DISPLAY_DIGITS}g"), 15)
 
 
 def exact(expr):
@@ -104,7 +103,7 @@ def latex(expr) -> str:
     free = getattr(expr, "free_symbols", set())
     names = {sym: tex_name(sym.name) for sym in free if isinstance(sym, sp.Symbol)}
     return sp.latex(expr, symbol_names={**SYMBOL_NAMES, **names}, mat_str="bmatrix",
-                    mat_delim="")
+                    mat_delim="", full_prec=False)
 
 
 def matrix(M: sp.MatrixBase, name: str | None = None) -> str:
