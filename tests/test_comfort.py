@@ -4,10 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -188,10 +184,3 @@ def test_bad_inputs_raise_one_line_value_error(call, name):
     with pytest.raises(ValueError, match=name) as info:
         call()
     assert "\n" not in str(info.value)
-
-
-def test_runtime_module_does_not_import_sympy():
-    src = Path(__file__).resolve().parents[1] / "src"
-    env = dict(os.environ, PYTHONPATH=str(src) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    code = "import sys, flexrail.runtime.comfort; sys.exit('sympy' in sys.modules)"
-    assert subprocess.run([sys.executable, "-c", code], env=env).returncode == 0

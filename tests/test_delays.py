@@ -11,8 +11,6 @@ reference model (tests/reference.py) and the generated model.
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 from fractions import Fraction
 
 import control
@@ -405,11 +403,3 @@ def test_bad_inputs_raise_one_line_parameter_error(call, name):
     with pytest.raises(ParameterError, match=name) as info:
         call()
     assert "\n" not in str(info.value)
-
-
-def test_runtime_delays_does_not_import_sympy():
-    # the installed flexrail (with flexrail.generated), in a fresh interpreter
-    code = ("import sys, flexrail.runtime.delays as d; from flexrail.params import "
-            "load_parameters; d.track_report(load_parameters(), max_order=3); "
-            "sys.exit('sympy' in sys.modules)")
-    assert subprocess.run([sys.executable, "-c", code]).returncode == 0

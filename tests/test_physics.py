@@ -107,9 +107,15 @@ def test_static_deflection_under_body_weight(modes):
     for s in ("z111", "z112", "z121", "z122"):
         assert x[names.index(s)] == pytest.approx(-Mb * G / (4 * Kp), rel=1e-10)
     # bending: the suspensions push up with Mb g/2 each; ∫ρgY dx = 0, so
-    # Mb ω² q1 = (Mb g/2)(Y(l1) + Y(l2)) = Mb g Y(l1)
-    omega2 = E6["EI"] * 4.730040744862704**4 / (E6["Mb"] * E6["L"] ** 3)
-    assert x[names.index("q1")] == pytest.approx(G * 0.6872756122971 / omega2, rel=1e-9)
+    # Mb ω² q1 = (Mb g/2)(Y(l1) + Y(l2)) = Mb g Y(l1), with the textbook mode shape
+    # cosh + cos − σ(sinh + sin) at the published root (not the program's Y(l1))
+    lam = 4.730040744862704
+    sigma = (math.cosh(lam) - math.cos(lam)) / (math.sinh(lam) - math.sin(lam))
+    b = lam * (0.5 - E6["Lb"] / E6["L"])
+    y_l1 = math.cosh(b) + math.cos(b) - sigma * (math.sinh(b) + math.sin(b))
+    assert y_l1 == pytest.approx(0.687276, abs=5e-7)          # DESIGN.md's figure
+    omega2 = E6["EI"] * lam**4 / (E6["Mb"] * E6["L"] ** 3)
+    assert x[names.index("q1")] == pytest.approx(G * y_l1 / omega2, rel=1e-9)
 
 
 def test_accelerations_do_not_depend_on_wheels():

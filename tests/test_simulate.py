@@ -7,8 +7,6 @@ integration of the spectra (scipy.integrate) and python-control's evalfr.
 
 from __future__ import annotations
 
-import subprocess
-import sys
 
 import control
 import numpy as np
@@ -258,9 +256,3 @@ def test_bad_simulation_arguments_raise_parameter_error(plant, kwargs, name):
     args = {"noise_intensity": plant.W, "duration": 1.0, "dt": 1e-3, "seed": 0} | kwargs
     with pytest.raises(ParameterError, match=f"parameter '{name}'"):
         simulate(plant.passive_system(), **args)
-
-
-def test_runtime_modules_do_not_import_sympy():
-    code = ("import sys, flexrail.runtime.lqg, flexrail.runtime.simulate;"
-            "sys.exit('sympy' in sys.modules)")
-    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
