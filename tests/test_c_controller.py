@@ -150,16 +150,22 @@ def test_rounding_keeps_12_digits_and_the_design_hash():
         assert changed.design_hash != r.design_hash
 
 
-def test_step_and_run_are_the_same_recurrence():
+def test_step_and_run_are_the_discrete_system_python_control_simulates():
+    """u[k] = Cd x[k] + Dd y[k], x[k+1] = Ad x[k] + Bd y[k]: python-control's discrete
+    state space driven by the same y gives the same u, step by step and as a run."""
     dl = emitted()
     rng = np.random.default_rng(3)
     Y = rng.normal(size=(500, len(dl.sensors))) * np.array([0.4, 0.4, 2e-3, 2e-3])
-    U = dl.run(Y)
+    ss = control.ss(dl.Ad, dl.Bd, dl.Cd, dl.Dd, dl.dt)
+    want = np.atleast_2d(control.forced_response(ss, T=np.arange(len(Y)) * dl.dt,
+                                                 U=Y.T).outputs).T
+    tol = 1e-12 * np.abs(want).max()
+    np.testing.assert_allclose(dl.run(Y), want, rtol=0, atol=tol)
     x = dl.initial_state()
     for k, y in enumerate(Y):
-        np.testing.assert_allclose(dl.output(x), dl.step(x, y)[0], rtol=0, atol=0)
+        np.testing.assert_allclose(dl.output(x), want[k], rtol=0, atol=tol)
         u, x = dl.step(x, y)
-        np.testing.assert_allclose(u, U[k], rtol=0, atol=1e-12 * np.abs(U).max())
+        np.testing.assert_allclose(u, want[k], rtol=0, atol=tol)
 
 
 def test_sampled_data_loop_is_stable_and_close_to_the_continuous_design():
@@ -192,24 +198,31 @@ def test_export_controller_refuses_a_sample_time_that_destabilises_the_loop():
         export_controller(plant, lqg, 0.01, model.content_hash)
 
 
-def test_the_generator_designs_on_the_same_numbers_as_the_runtime():
-    """generate (rendered module) == export-controller (loaded module), bit for bit.
+def test_the_generated_controller_is_the_lqg_design_python_control_computes():
+    """The emitted coefficients against an independent design of the same plant and weights.
 
-    Designing on model.json's numbers instead (equal to ~1e-15) moves the coefficients by up
-    to ~1e-9 of each table's scale: the LQG gains are that sensitive.
+    python-control's ``lqr`` (J = ∫ z'Qz + u'Ru with z = C2 x + D u: state weight C2'QC2,
+    cross term C2'QD, input weight R + D'QD) and ``lqe`` (process noise Bw W Bw', sensor
+    noise V) give K and L; the controller Ac = A − Bu K − L(C1 − D1 K), Bc = L, Cc = −K is
+    sampled by ``control.c2d`` (zero-order hold).  Agreement within 1e-6 of each table's
+    scale: the gains move by ~1e-9 of it for a 1e-15 change of the plant, and python-control
+    solves the Riccati equations its own way.  Also: ``flexrail generate`` and
+    ``flexrail export-controller`` design on the same numbers (the same design hash).
     """
-    from flexrail.derive.model import build_model
-    from flexrail.params import load_parameters
-    from flexrail.runtime.controller import design_from_context, export_controller
-    params, model, plant, lqg = default_design()
+    from flexrail.runtime.controller import export_controller
+    _, model, plant, lqg = default_design()
+    A, Bu, C2, D = plant.A, plant.Bu, plant.C2, plant.D
+    Q, R = lqg.Q, lqg.R
+    Qx, Ru = C2.T @ Q @ C2, R + D.T @ Q @ D
+    K, _, _ = control.lqr(A, Bu, (Qx + Qx.T) / 2, (Ru + Ru.T) / 2, C2.T @ Q @ D)
+    L, _, _ = control.lqe(A, plant.Bw, plant.C1, np.atleast_2d(plant.W), lqg.V)
+    cont = control.ss(A - Bu @ K - L @ (plant.C1 - plant.D1 @ K), L, -K, 0 * plant.D1.T)
+    disc = control.c2d(cont, emitted().dt, method="zoh")
+    for name, want in (("Ad", disc.A), ("Bd", disc.B), ("Cd", disc.C)):
+        got = getattr(emitted(), name)
+        assert np.abs(got - want).max() <= 1e-6 * np.abs(want).max(), name
     exported = export_controller(plant, lqg, 1e-3, model.content_hash)
     assert emitted().design_hash == exported.design_hash
-    ctx = build_model(load_parameters()).to_context()
-    plant2, lqg2 = design_from_context(ctx, params)
-    other = export_controller(plant2, lqg2, 1e-3, ctx["content_hash"])
-    for name in ("Ad", "Bd", "Cd"):
-        a, b = getattr(exported, name), getattr(other, name)
-        assert np.abs(a - b).max() <= 1e-7 * np.abs(a).max(), name
 
 
 def test_controller_context_is_json_safe_and_names_its_model():

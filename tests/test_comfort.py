@@ -146,10 +146,17 @@ def test_psd_and_signal_forms_agree_for_broadband_record():
 
 
 def test_comfort_from_psd_returns_frozen_indices():
-    fp, g = periodogram(*tones([0.2, 0.1], [1.0, 8.0]))
+    """Both indices of two tones against closed forms: ISO 2631's weighted RMS is
+    sqrt(Σ (A_i W_k(f_i))² / 2) with W_k from Table 3, Sperling's W_z the energy sum
+    (Σ (100 A_i B(f_i))²)^0.15 with B written out above (not the module's functions)."""
+    amps, freqs = (0.2, 0.1), (1.0, 8.0)
+    fp, g = periodogram(*tones(amps, freqs))
     res = comfort_from_psd(fp, g)
     assert isinstance(res, ComfortIndices)
-    assert res == ComfortIndices(iso2631_weighted_rms_from_psd(fp, g), sperling_wz_from_psd(fp, g))
+    a_w = math.sqrt(sum((A * WK_AT[f]) ** 2 / 2 for A, f in zip(amps, freqs)))
+    wz = sum((100 * A * b_reference(f)) ** 2 for A, f in zip(amps, freqs)) ** 0.15
+    assert res.a_w == pytest.approx(a_w, rel=TABLE_RTOL)
+    assert res.wz == pytest.approx(wz, rel=1e-6)
     with pytest.raises(dataclasses.FrozenInstanceError):
         res.a_w = 0.0  # type: ignore[misc]
 
