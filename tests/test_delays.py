@@ -319,14 +319,25 @@ def test_numeric_assembly_rms_matches_hand_coded_reference(setup, order):
         assert ours[name] == pytest.approx(ref_rms[name], rel=1e-9), name
 
 
+def reference_pade_rms(values, order: int) -> np.ndarray:
+    """Stationary RMS of the hand-coded reference's complete system with Padé order n
+    (scipy's Lyapunov solver; nothing of flexrail.runtime)."""
+    ref = reference.complete_system(values, modes=1, pade_order=order)
+    P = scipy.linalg.solve_continuous_lyapunov(ref["A"], -ref["W"] * ref["B1"] @ ref["B1"].T)
+    return np.sqrt(np.diag(ref["C2"] @ P @ ref["C2"].T))
+
+
 @pytest.fixture(scope="module")
-def pade_errors(setup, exact):
+def pade_errors(setup):
+    """Relative error of the Padé-n RMS, from independent sources only: the reference's
+    Padé model against the lagged-covariance closed form of the exact delays.  The
+    figures asserted on it below (order 12 is the first within 1 %, order 2 overstates
+    the pitch acceleration by > 25 %) are facts of these two computations, which share
+    no code with the runtime; the runtime's track report must then say the same."""
     _, values, vehicle = setup
-    out = {}
-    for n in range(1, 21):
-        rms = delays.pade_rms(delays.assemble_complete_system(vehicle, values, n))
-        out[n] = {o: (rms[o] - exact[o].rms) / exact[o].rms for o in OUTPUTS}
-    return out
+    exact = lagged_covariance_rms(vehicle, values)
+    return {n: dict(zip(OUTPUTS, reference_pade_rms(values, n) / exact - 1.0))
+            for n in range(1, 21)}
 
 
 def test_pade_rms_converges_to_exact_rms(pade_errors):
@@ -363,18 +374,24 @@ def test_wheel_delays_and_bending_frequencies(setup):
     assert f == pytest.approx(8.5024, rel=0.02) and f != pytest.approx(8.5024, rel=1e-4)
 
 
-def test_track_report_at_default_operating_point(setup):
-    params, values, _ = setup
+def test_track_report_at_default_operating_point(setup, pade_errors):
+    params, values, vehicle = setup
     rep = delays.track_report(params)
     assert rep.orders == (1, 2, 3, 4, 5, 6) and rep.outputs == OUTPUTS
     np.testing.assert_allclose(rep.delays, [0.03, 0.21, 0.24], rtol=1e-14)
     assert rep.generated_check < 1e-9
-    assert rep.required_order == 12 and rep.required_order_error < 0.01
+    # the order the independent sources need for 1 % on every output (12: see pade_errors)
+    needed = min(n for n in pade_errors if all(abs(e) < 0.01 for e in
+                                               pade_errors[n].values()))
+    assert rep.required_order == needed == 12 and rep.required_order_error < 0.01
     assert rep.configured_order == 2 == rep.generated_order
+    exact = dict(zip(OUTPUTS, lagged_covariance_rms(vehicle, values)))
     for n in rep.orders:
+        pade = dict(zip(OUTPUTS, reference_pade_rms(values, n)))
         for o in OUTPUTS:
-            assert rep.relative_error[n][o] == pytest.approx(
-                rep.pade_rms[n][o] / rep.exact_rms[o] - 1.0, rel=1e-12)
+            assert rep.exact_rms[o] == pytest.approx(exact[o], rel=1e-6), o
+            assert rep.pade_rms[n][o] == pytest.approx(pade[o], rel=1e-9), (n, o)
+            assert rep.relative_error[n][o] == pytest.approx(pade_errors[n][o], abs=1e-6)
     # ζ₂ω = 1.6 rad: order 3 is already within 0.1°, ζ₄ω = 12.7 rad: order 6 is not.
     assert abs(rep.phase_error_deg[3][0]) < 0.1 and abs(rep.phase_error_deg[6][2]) > 10
     text = delays.format_track_report(rep)
