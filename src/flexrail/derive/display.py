@@ -107,9 +107,13 @@ def latex(expr) -> str:
 
 
 def matrix(M: sp.MatrixBase, name: str | None = None) -> str:
-    """A matrix as ``\\begin{bmatrix}``, one row per line (wrapped), optionally ``name =``."""
+    """A matrix as ``\\begin{bmatrix}``, one row per line (wrapped), optionally ``name =``.
+
+    Each row after the first starts its line with the row separator ``\\\\``, so that no
+    line starts with a minus sign (which Markdown could take for a list item).
+    """
     rows = [" & ".join(latex(e) for e in M.row(i)) for i in range(M.rows)]
-    body = "\\begin{bmatrix}\n" + " \\\\\n".join(rows) + "\n\\end{bmatrix}"
+    body = "\\begin{bmatrix} " + "\n\\\\ ".join(rows) + "\n\\end{bmatrix}"
     return wrap((f"{name} = " if name else "") + body)
 
 
