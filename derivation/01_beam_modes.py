@@ -54,7 +54,8 @@ show("characteristic equation", sp.Eq(char, 0))
 det = sp.expand(Mbc.det())
 det = sp.expand(det.subs({sp.sinh(beam.lam)**2: sp.cosh(beam.lam)**2 - 1,
                           sp.sin(beam.lam)**2: 1 - sp.cos(beam.lam)**2}))
-assert sp.expand(det + 2 * char) == 0
+assert sp.expand(det + 2 * char) == 0                                   # ERRATA 1
+assert math.cosh(4.730040744862704) + math.cos(4.730040744862704) > 50  # ERRATA 1: no root
 
 # %% [markdown]
 # ## Roots, to 30 digits (mpmath)
@@ -87,7 +88,7 @@ for m in modes:
 # %%
 residual = beam.check_modes(modes)
 print(residual)
-assert max(residual.values()) < 1e-25
+assert max(residual.values()) < 1e-25          # ERRATA 10 (curvature: modal damping diagonal)
 
 # %% [markdown]
 # ## Galerkin projection: eqs (4)–(7)
@@ -105,9 +106,9 @@ subs = {sp.Symbol(k, positive=True): v for k, v in p.vehicle.items()}
 f1 = float(proj.omega.xreplace(subs)) / (2 * math.pi)
 z1 = float(proj.zeta.xreplace(subs))
 print(f"first bending mode: {f1:.4f} Hz, damping {100 * z1:.3f} %")
-assert abs(f1 - 8.5024) < 5e-5 and abs(100 * z1 - 0.907) < 5e-4
+assert abs(f1 - 8.5024) < 5e-5 and abs(100 * z1 - 0.907) < 5e-4   # ERRATA 3 (μI in N·m²·s)
 # the paper's beta_3 = 4.73/L, not 0.54 (misprint)
-assert abs(4.730040744862704 / p.vehicle["L"] - 0.19306) < 1e-5
+assert abs(4.730040744862704 / p.vehicle["L"] - 0.19306) < 1e-5    # ERRATA 2
 
 # %% [markdown]
 # ## Y at the suspensions and the centre (used by eqs 8–15)

@@ -53,7 +53,12 @@ sec, _ = vm._elongations(vm.coordinates, vm.wheel_inputs[0])
 zb, thb = vm.coordinates[:2]
 show("s_1", sec[0])
 show("s_2", sec[1])
-assert sp.expand(sec[0]).coeff(thb) == -Lb and sp.expand(sec[1]).coeff(thb) == Lb
+assert sp.expand(sec[0]).coeff(thb) == -Lb and sp.expand(sec[1]).coeff(thb) == Lb   # ERRATA 5
+# ERRATA 6: the elongation is the body at l_j (rigid and bending) minus the bogie centre
+assert all(sp.expand(sec[j] - vm.body_displacement(pt) + vm.coordinates[2 + 2 * j]) == 0
+           for j, pt in enumerate(("l1", "l2")))
+# ERRATA 4: Y_m at l_1, l_2 and L/2 are the symbols Ym_l1, Ym_l2, Ym_c
+assert [s.name for k in ("l1", "l2", "c") for s in vm.shape_symbols[k]] == ["Y1_l1", "Y1_l2", "Y1_c"]
 
 # %% [markdown]
 # ## Lagrange's equations: (10)–(15) and (7)
@@ -66,9 +71,12 @@ for e in eoms:
     show("", e)
 u1, u2 = vm.actuator_inputs
 bounce = sp.expand(eoms[0].rhs)
-assert bounce.coeff(u1) == -1 and bounce.coeff(u2) == -1
+assert bounce.coeff(u1) == -1 and bounce.coeff(u2) == -1     # ERRATA 7
 pitch = sp.expand(eoms[1].rhs)
-assert pitch.coeff(u1) == Lb and pitch.coeff(u2) == -Lb
+assert pitch.coeff(u1) == Lb and pitch.coeff(u2) == -Lb       # ERRATA 8
+# ERRATA 8: in the pitch equation a damper carries the sign of its spring
+Kpitch, Cpitch = vm.stiffness_matrix[1, :6], vm.damping_matrix[1, :6]
+assert sp.simplify(Cpitch.subs(Cs, 1) - Kpitch.subs(Ks, 1)) == sp.zeros(1, 6)
 assert sp.expand(eoms[2].rhs).coeff(u1) == 1      # +U1 on bogie 1
 
 # %% [markdown]
@@ -87,6 +95,9 @@ assert sp.simplify(ss["A"][i, names.index("z1_dot")] + Cs * (1 / Mb + Lb**2 / Ib
 for r in range(6):   # kinematic rows: d/dt position = velocity
     assert ss["A"][r, :] == sp.Matrix([[1 if c == r + 6 else 0 for c in range(len(names))]])
 assert all(ss["B1"][i, k] == 0 and ss["B2"][i, k] == 0 for k in range(4))
+# ERRATA 9: B1 multiplies ż_w (dampers C_p only), B2 z_w (springs K_p only)
+from flexrail.derive.symbols import Cp, Kp  # noqa: E402
+assert not ss["B1"].has(Kp) and ss["B1"].has(Cp) and not ss["B2"].has(Cp) and ss["B2"].has(Kp)
 
 # %% [markdown]
 # ## Performance outputs and the passive vehicle at the E6 preset

@@ -67,6 +67,11 @@ Omega, omega = track.Omega, track.omega
 S = track.spatial_psd()
 show("S(Omega)", S)
 variance = sp.integrate(S, (Omega, 0, sp.oo))
+# ERRATA 12: two different cut-offs in the denominator
+assert is_zero(sp.denom(sp.factor(S)) - (Omega**2 + Omega_s**2) * (Omega**2 + Omega_c**2))
+# ERRATA 11: the FRA constants are in rad/m (the preset's values)
+_fra = load_parameters().spectrum
+assert (_fra.Omega_c, _fra.Omega_s) == (0.8245, 0.4380)
 show("int_0^oo S dOmega", sp.simplify(variance))
 assert is_zero(variance - sp.pi * Av * Omega_c / (2 * Omega_s * (Omega_s + Omega_c)))
 
@@ -99,7 +104,7 @@ show("A_f", f.A)
 show("B_f", f.B)
 a, b = V * Omega_s, V * Omega_c
 assert is_zero(f.H - a * b / ((s + a) * (s + b)))
-assert is_zero(f.W - sp.pi * Av / (V * Omega_s**2))
+assert is_zero(f.W - sp.pi * Av / (V * Omega_s**2))           # ERRATA 15
 H_jw = f.H.subs(s, sp.I * omega)
 H_mjw = f.H.subs(s, -sp.I * omega)
 assert is_zero(sp.expand(f.W / sp.pi * H_jw * H_mjw) - St)      # the filter PSD is S_t
@@ -176,6 +181,9 @@ show("A_w", tm.Aw)
 show("B_w", tm.Bw)
 show("C_w", tm.Cw)
 assert (tm.Cw * tm.Bw).is_zero_matrix          # no white noise fed through to ż_w
+# ERRATA 13: wheel 1 has no delay states; wheels 2-4 get 2 Padé states each
+assert tm.states[:2] == ("zw1", "zw1_dot") and len(tm.states) == 2 + 3 * 2
+assert tm.Cw[0, :] == sp.Matrix([[1] + [0] * 7])
 
 # %% [markdown]
 # (19) couples them to the vehicle (16):

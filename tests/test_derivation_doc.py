@@ -113,3 +113,21 @@ def test_derivation_errors_are_flexrail_errors_not_asserts():
         code = path.read_text(encoding="utf-8")
         assert not re.search(r"^\s*assert\b", code, flags=re.M), path
         assert "AssertionError" not in code, path
+
+
+def test_every_errata_item_is_asserted_in_the_notebook_it_names():
+    """Each row of derivation/ERRATA.md names a notebook, and that notebook has an assert
+    marked ``# ERRATA <n>`` (on the line, or in the comment just above it)."""
+    rows = re.findall(r"^\| (\d+) \|.*\| ([^|]*) \|$",
+                      (ROOT / "derivation" / "ERRATA.md").read_text(encoding="utf-8"),
+                      flags=re.M)
+    assert [int(n) for n, _ in rows] == list(range(1, len(rows) + 1)) and len(rows) >= 15
+    for number, shown in rows:
+        notebooks = re.findall(r"\d\d_\w+\.py", shown)
+        assert notebooks, f"ERRATA {number} names no notebook: {shown}"
+        lines = (ROOT / "derivation" / notebooks[0]).read_text(encoding="utf-8").splitlines()
+        marked = [i for i, line in enumerate(lines)
+                  if re.search(rf"# ERRATA {number}\b", line)]
+        assert any(lines[i].lstrip().startswith("assert")
+                   or any(lines[j].lstrip().startswith("assert") for j in (i + 1, i + 2)
+                          if j < len(lines)) for i in marked), (number, notebooks[0])
