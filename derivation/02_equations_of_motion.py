@@ -58,7 +58,8 @@ assert sp.expand(sec[0]).coeff(thb) == -Lb and sp.expand(sec[1]).coeff(thb) == L
 assert all(sp.expand(sec[j] - vm.body_displacement(pt) + vm.coordinates[2 + 2 * j]) == 0
            for j, pt in enumerate(("l1", "l2")))
 # ERRATA 4: Y_m at l_1, l_2 and L/2 are the symbols Ym_l1, Ym_l2, Ym_c
-assert [s.name for k in ("l1", "l2", "c") for s in vm.shape_symbols[k]] == ["Y1_l1", "Y1_l2", "Y1_c"]
+assert [s.name for k in ("l1", "l2", "c") for s in vm.shape_symbols[k]] == [
+    "Y1_l1", "Y1_l2", "Y1_c"]
 
 # %% [markdown]
 # ## Lagrange's equations: (10)–(15) and (7)

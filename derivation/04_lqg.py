@@ -55,7 +55,8 @@ print("max |K - K_control| / max |K| =", np.abs(lqg.K - K_ctrl).max() / np.abs(K
 assert np.allclose(lqg.K, K_ctrl, rtol=1e-6, atol=1e-9 * np.abs(K_ctrl).max())
 assert np.allclose(lqg.L, L_ctrl, rtol=1e-6, atol=1e-9 * np.abs(L_ctrl).max())
 # ERRATA 14: the control enters through B̃2 (the complete system's B2), the noise through B̃1
-assert np.array_equal(plant.Bu, c.systems.combined["B2"]) and np.array_equal(plant.Bw, c.systems.combined["B1"])
+assert np.array_equal(plant.Bu, c.systems.combined["B2"])
+assert np.array_equal(plant.Bw, c.systems.combined["B1"])
 
 # %% [markdown]
 # ## Separation: closed-loop poles = regulator poles ∪ estimator poles

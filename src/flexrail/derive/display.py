@@ -65,7 +65,7 @@ def derivative_name(state: str) -> str:
 
 
 def _simple(value: sp.Float) -> sp.Expr:
-    """``value`` as ±p/q or ±√(p/q) (q ≤ 1000) when that matches all its digits, else rounded."""
+    """``value`` as ±p/q or ±√(p/q), q ≤ 1000, when that matches all its digits; else rounded."""
     digits = min(max(value._prec * 0.30103, 15.0), 30.0)   # precision in decimal digits
     tol = 10.0 ** (-digits + 4)
     x = sp.Rational(value)
