@@ -81,6 +81,27 @@ assert sp.simplify(Cpitch.subs(Cs, 1) - Kpitch.subs(Ks, 1)) == sp.zeros(1, 6)
 assert sp.expand(eoms[2].rhs).coeff(u1) == 1      # +U1 on bogie 1
 
 # %% [markdown]
+# ## The same equations as matrices: M q̈ + C q̇ + K q = F_z z_w + F_ż ż_w + F_u u
+# q = (z_b, θ_b, z_t1, θ_t1, z_t2, θ_t2, q_1).  M is diagonal, C and K are symmetric (each
+# spring and damper is a rank-one term k g gᵀ), and each row is one of the equations above.
+
+# %%
+Mm, Cm, Km, F = vm.mass_matrix, vm.damping_matrix, vm.stiffness_matrix, vm.input_matrices
+show("M", Mm)
+show("C", Cm)
+show("K", Km)
+show("F_z", F["zw"])
+show("F_zdot", F["zw_dot"])
+show("F_u", F["u"])
+assert Cm == Cm.T and Km == Km.T
+q, qd = sp.Matrix(vm.coordinates), sp.Matrix(vm.velocities)
+qdd = sp.Matrix([sp.Symbol(f"{c.name}_ddot", real=True) for c in vm.coordinates])
+zw, zwd = sp.Matrix(vm.wheel_inputs[0]), sp.Matrix(vm.wheel_inputs[1])
+rhs = -Cm * qd - Km * q + F["zw"] * zw + F["zw_dot"] * zwd + F["u"] * sp.Matrix([u1, u2])
+for k, e in enumerate(eoms):
+    assert sp.expand(e.lhs - (Mm * qdd)[k]) == 0 and sp.expand(e.rhs - rhs[k]) == 0, k
+
+# %% [markdown]
 # ## State space (16) in the variables of Table III
 # z1 = z_b − L_bθ_b, z2 = z_b + L_bθ_b; bogie frame points z_j1 = z_tj − L_wθ_tj,
 # z_j2 = z_tj + L_wθ_tj.  Check one entry by hand: the coefficient of z1 in z̈1 is
@@ -99,6 +120,28 @@ assert all(ss["B1"][i, k] == 0 and ss["B2"][i, k] == 0 for k in range(4))
 # ERRATA 9: B1 multiplies ż_w (dampers C_p only), B2 z_w (springs K_p only)
 from flexrail.derive.symbols import Cp, Kp  # noqa: E402
 assert not ss["B1"].has(Kp) and ss["B1"].has(Cp) and not ss["B2"].has(Cp) and ss["B2"].has(Kp)
+
+# %% [markdown]
+# ## (16) in block form
+# With r = T q the Table III positions and x = P (r, ṙ) (P orders them as Table III does),
+#
+#   A = P [[0, I], [−T M⁻¹ K T⁻¹, −T M⁻¹ C T⁻¹]] Pᵀ,  B₁ = P [0; T M⁻¹ F_ż],
+#   B₂ = P [0; T M⁻¹ F_z],  B₃ = P [0; T M⁻¹ F_u].
+
+# %%
+T = vm.transformation
+show("T", T)
+n = len(vm.coordinates)
+G = T * Mm.inv()
+Tinv = T.inv()
+blocks = sp.Matrix(sp.BlockMatrix([[sp.zeros(n, n), sp.eye(n)],
+                                   [-G * Km * Tinv, -G * Cm * Tinv]]))
+r_names = [s for s in names if not s.endswith("_dot")] + [s for s in names if s.endswith("_dot")]
+P = sp.Matrix([[1 if names[i] == r_names[j] else 0 for j in range(2 * n)] for i in range(2 * n)])
+assert (P * blocks * P.T - ss["A"]).applyfunc(sp.simplify) == sp.zeros(2 * n, 2 * n)
+for key, Fk in (("B1", F["zw_dot"]), ("B2", F["zw"]), ("B3", F["u"])):
+    lifted = P * sp.Matrix.vstack(sp.zeros(n, Fk.shape[1]), G * Fk)
+    assert (lifted - ss[key]).applyfunc(sp.simplify) == sp.zeros(*ss[key].shape), key
 
 # %% [markdown]
 # ## Performance outputs and the passive vehicle at the E6 preset

@@ -57,13 +57,6 @@ def tex_name(name: str) -> str:
     return sp.latex(sp.Symbol(name))
 
 
-def derivative_name(state: str) -> str:
-    """LaTeX of the time derivative of a state: ż₁ for ``z1``, z̈₁ for ``z1_dot``."""
-    if state.endswith("_dot"):
-        return tex_name(state[:-len("_dot")] + "_ddot")
-    return tex_name(state + "_dot")
-
-
 def _simple(value: sp.Float) -> sp.Expr:
     """``value`` as ±p/q or ±√(p/q), q ≤ 1000, when that matches all its digits; else rounded."""
     digits = min(max(value._prec * 0.30103, 15.0), 30.0)   # precision in decimal digits
@@ -107,14 +100,14 @@ def latex(expr) -> str:
 
 
 def matrix(M: sp.MatrixBase, name: str | None = None) -> str:
-    """A matrix as ``\\begin{bmatrix}``, one row per line (wrapped), optionally ``name =``.
+    """A matrix as ``\\begin{bmatrix}``, one row per line (:func:`wrap` it), maybe ``name =``.
 
     Each row after the first starts its line with the row separator ``\\\\``, so that no
     line starts with a minus sign (which Markdown could take for a list item).
     """
     rows = [" & ".join(latex(e) for e in M.row(i)) for i in range(M.rows)]
     body = "\\begin{bmatrix} " + "\n\\\\ ".join(rows) + "\n\\end{bmatrix}"
-    return wrap((f"{name} = " if name else "") + body)
+    return (f"{name} = " if name else "") + body
 
 
 # a break is allowed at a space followed by one of these (never "-", "+", "=", a digit:
@@ -139,9 +132,9 @@ def wrap(tex: str, width: int = WIDTH) -> str:
 
 
 def equation(lhs, rhs) -> str:
-    """``lhs = rhs`` as wrapped LaTeX; a string ``lhs`` is used as it is."""
+    """``lhs = rhs`` as LaTeX (one line: :func:`wrap` it); a string ``lhs`` is used as it is."""
     left = lhs if isinstance(lhs, str) else latex(lhs)
-    return wrap(f"{left} = {latex(rhs)}")
+    return f"{left} = {latex(rhs)}"
 
 
 def show(label: str, expr) -> None:

@@ -56,7 +56,7 @@ def derivation_equations(vm, tm, mats, values: Mapping[str, float] | None = None
     for a number a reader wants to see (Y_m(l_j)).
     """
     eqs = [Equation("1", "Euler-Bernoulli beam with Kelvin-Voigt damping",
-                    (wrap(latex(beam.pde())),)),
+                    (latex(beam.pde()),)),
            _modal_expansion(), _beam(vm), _projection(vm)]
     eqs.append(_connecting_forces(vm, values))
     eqs.append(_energies(vm))
@@ -79,26 +79,36 @@ def _modal_expansion() -> Equation:
 
 
 def _beam(vm) -> Equation:
+    """(3): the boundary conditions, their determinant and the mode shape they leave.
+
+    The null-space shape of :func:`beam.mode_shape_symbolic` is shown in the textbook form
+    cosh λξ + cos λξ − σ(sinh λξ + sin λξ) after checking that the two are one function,
+    and so is the cancellation-free form the generated code evaluates.
+    """
+    from flexrail.errors import DerivationError
+    lam, xi = beam.lam, beam.xi
+    sig = sp.Symbol("sigma")
+    sigma_of_lam = (sp.cosh(lam) - sp.cos(lam)) / (sp.sinh(lam) - sp.sin(lam))
+    textbook = sp.cosh(lam * xi) + sp.cos(lam * xi) - sig * (sp.sinh(lam * xi)
+                                                            + sp.sin(lam * xi))
+    derived = beam.mode_shape_symbolic()
+    if sp.simplify((derived - textbook.subs(sig, sigma_of_lam)).rewrite(sp.exp)) != 0:
+        raise DerivationError("the mode shape of the boundary conditions is not the "
+                              "textbook free-free shape")
+    stable = ((1 - sig) / 2 * sp.exp(lam * xi) + (1 + sig) / 2 * sp.exp(-lam * xi)
+              + sp.cos(lam * xi) - sig * sp.sin(lam * xi))
+    if sp.simplify((stable - textbook).rewrite(sp.exp)) != 0:
+        raise DerivationError("the evaluated form of the mode shape differs from (3)")
     rows = [matrix(beam.boundary_condition_matrix(), r"\mathrm{BC}"),
             equation(beam.characteristic_equation(), 0),
-            equation(sp.Function("Y")(beam.xi), beam.mode_shape_symbolic())]
+            equation(sp.Function("Y")(xi), textbook) + r",\quad "
+            + equation(sig, sigma_of_lam),
+            r"\textrm{evaluated as } " + equation(sp.Function("Y")(xi), stable)]
     for m in vm.modes:
         rows.append(rf"\lambda_{{{m.index}}} = {latex(m.lam)},\quad "
                     rf"\sigma_{{{m.index}}} = {latex(m.sigma)}")
-    lam, sig = sp.symbols("lambda sigma", positive=True)
-    xi = beam.xi
-    stable = ((1 - sig) / 2 * sp.exp(lam * xi) + (1 + sig) / 2 * sp.exp(-lam * xi)
-              + sp.cos(lam * xi) - sig * sp.sin(lam * xi))
-    textbook = sp.cosh(lam * xi) + sp.cos(lam * xi) - sig * (sp.sinh(lam * xi)
-                                                            + sp.sin(lam * xi))
-    if sp.simplify((stable - textbook).rewrite(sp.exp)) != 0:   # the same function
-        from flexrail.errors import DerivationError
-        raise DerivationError("the evaluated form of the mode shape differs from (3)")
-    rows.append(equation(sp.Function("Y_m")(xi), textbook.subs(
-        {lam: sp.Symbol("lambda_m"), sig: sp.Symbol("sigma_m")})))
     return Equation("3", "free-free boundary conditions, characteristic equation, "
-                    "mode shape (ξ = x/L, λ = βL, σ = (cosh λ − cos λ)/(sinh λ − sin λ))",
-                    tuple(rows))
+                    "mode shape (ξ = x/L, λ = βL)", tuple(rows))
 
 
 def _projection(vm) -> Equation:
@@ -106,7 +116,7 @@ def _projection(vm) -> Equation:
     for mode in vm.modes:
         i = mode.index
         p = beam.modal_projection(replace(mode, lam=_lambda_symbol(i)))
-        rows.append(wrap(
+        rows.append((
             rf"m_{{{i}}} = {latex(p.mass)},\quad c_{{{i}}} = {latex(p.damping)},\quad "
             rf"k_{{{i}}} = {latex(p.stiffness)},\quad \omega_{{{i}}} = {latex(p.omega)},\quad "
             rf"\xi_{{{i}}} = {latex(p.zeta)}"))
@@ -176,7 +186,7 @@ def _state_space(vm) -> Equation:
     state = [tex_name(s) for s in vm.state_names]
     rows = [
         r"\dot x = A x + B_1 \dot{z}_w + B_2 z_w + B_3 u,\quad x = " + _vector(state),
-        wrap(r"x = P \begin{bmatrix} r \\ \dot r \end{bmatrix},\ r = T q = " + _vector(r)
+        (r"x = P \begin{bmatrix} r \\ \dot r \end{bmatrix},\ r = T q = " + _vector(r)
              + r",\quad A = P \begin{bmatrix} 0 & I \\ -T M^{-1} K T^{-1} & "
              r"-T M^{-1} C T^{-1} \end{bmatrix} P^T,"),
         r"B_1 = P \begin{bmatrix} 0 \\ T M^{-1} F_{\dot z} \end{bmatrix},\ "
@@ -208,7 +218,7 @@ def _track(tm) -> Equation:
         equation(sp.Function("H")(s), f.H),
         equation(sp.Symbol("W"), f.W),
         equation(sp.exp(-s * tau), track.pade_transfer_function(n, tau)),
-        wrap(matrix(A, r"A_\tau") + r",\quad " + matrix(B, r"B_\tau") + r",\quad "
+        (matrix(A, r"A_\tau") + r",\quad " + matrix(B, r"B_\tau") + r",\quad "
              + matrix(C, r"C_\tau") + rf",\quad D_\tau = {latex(D)}"),
     ))
 
