@@ -157,3 +157,17 @@ def test_the_prefix_check_accepts_c_identifiers_only():
     for bad in ("_x", "2x", "a b", "é", "static", "a" * 33, None):
         with pytest.raises(OptionError, match="--c-prefix"):
             c_prefix(bad)
+
+
+def test_export_controller_with_a_prefix_writes_what_generate_writes(tmp_path, capsys):
+    """`export-controller --c-prefix one` on the built-in model (1 mode) gives the bytes
+    `generate --c-prefix one` puts beside one_model.h (the prefix does not change the
+    model's content hash nor the design)."""
+    from flexrail.cli import main
+    out = tmp_path / "ctl"
+    assert main(["export-controller", "--c-prefix", "one", "--out", str(out)]) == 0
+    assert "one_lqg.h, one_lqg.c" in capsys.readouterr().out
+    assert sorted(p.name for p in out.iterdir()) == ["one_lqg.c", "one_lqg.h"]
+    _, files = generated("one")
+    for name in ("one_lqg.h", "one_lqg.c"):
+        assert (out / name).read_text(encoding="utf-8") == files[f"c/{name}"]
