@@ -27,7 +27,7 @@ def test_derivation_md_is_readable(modes, pade):
     assert max(len(line) for line in lines) < 200
     assert r"\ddot{z}_{b}" in text and r"\ddot{q}_{1}" in text
     assert not re.search(r"\\dot\{[^{}]*_dot", text) and "_dot}" not in text
-    assert not re.search(r"\d\.\d{13,}", text.split("## (1)")[1])    # after the mode list
+    assert not re.search(r"\d\.\d{13,}", text)
     for name in ("M", "C", "K", "F_{z}", r"F_{\dot z}", "F_u", "T", "A_w", "B_w", "C_w"):
         assert f"\n{name} = \\begin{{bmatrix}} " in text, name
     # no line inside a formula starts like a Markdown list item or heading
