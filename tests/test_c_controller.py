@@ -150,16 +150,22 @@ def test_rounding_keeps_12_digits_and_the_design_hash():
         assert changed.design_hash != r.design_hash
 
 
-def test_step_and_run_are_the_same_recurrence():
+def test_step_and_run_are_the_discrete_system_python_control_simulates():
+    """u[k] = Cd x[k] + Dd y[k], x[k+1] = Ad x[k] + Bd y[k]: python-control's discrete
+    state space driven by the same y gives the same u, step by step and as a run."""
     dl = emitted()
     rng = np.random.default_rng(3)
     Y = rng.normal(size=(500, len(dl.sensors))) * np.array([0.4, 0.4, 2e-3, 2e-3])
-    U = dl.run(Y)
+    ss = control.ss(dl.Ad, dl.Bd, dl.Cd, dl.Dd, dl.dt)
+    want = np.atleast_2d(control.forced_response(ss, T=np.arange(len(Y)) * dl.dt,
+                                                 U=Y.T).outputs).T
+    tol = 1e-12 * np.abs(want).max()
+    np.testing.assert_allclose(dl.run(Y), want, rtol=0, atol=tol)
     x = dl.initial_state()
     for k, y in enumerate(Y):
-        np.testing.assert_allclose(dl.output(x), dl.step(x, y)[0], rtol=0, atol=0)
+        np.testing.assert_allclose(dl.output(x), want[k], rtol=0, atol=tol)
         u, x = dl.step(x, y)
-        np.testing.assert_allclose(u, U[k], rtol=0, atol=1e-12 * np.abs(U).max())
+        np.testing.assert_allclose(u, want[k], rtol=0, atol=tol)
 
 
 def test_sampled_data_loop_is_stable_and_close_to_the_continuous_design():
@@ -192,12 +198,11 @@ def test_export_controller_refuses_a_sample_time_that_destabilises_the_loop():
         export_controller(plant, lqg, 0.01, model.content_hash)
 
 
-def test_the_generator_designs_on_the_same_numbers_as_the_runtime():
-    """generate (rendered module) == export-controller (loaded module), bit for bit.
-
-    Designing on model.json's numbers instead (equal to ~1e-15) moves the coefficients by up
-    to ~1e-9 of each table's scale: the LQG gains are that sensitive.
-    """
+def test_generate_and_export_controller_design_the_same_controller():
+    """``flexrail generate`` and the runtime design on the same numbers (the same design
+    hash); on model.json's numbers instead (equal to ~1e-15) the coefficients move by less
+    than 1e-7 of each table's scale.  (The discrete design itself is checked against
+    python-control in test_design.py.)"""
     from flexrail.derive.model import build_model
     from flexrail.params import load_parameters
     from flexrail.runtime.controller import design_default, export_design, plant_from_context

@@ -14,7 +14,7 @@ import re
 from pathlib import Path
 from typing import Mapping
 
-NUMERIC_FILES = ("c/flexrail_lqg.c", "c/flexrail_lqg.h")
+NUMERIC_FILES = re.compile(r"c/[A-Za-z]\w*_lqg\.[ch]")     # c/<prefix>_lqg.c, .h
 CONTROLLER_RTOL = 1e-6
 
 _TABLE = re.compile(r"(=\s*\{)([^{}]*)(\};)")
@@ -42,8 +42,10 @@ def numerically_equal(old: str, new: str, rtol: float = CONTROLLER_RTOL) -> bool
     for a, b in zip(tab_old, tab_new):
         if len(a) != len(b):
             return False
+        # each entry within rtol of itself, plus a floor of 1e-3 rtol of the table's
+        # scale for entries that are round-off zeros (a table spans many decades)
         scale = max((abs(v) for v in a + b), default=0.0)
-        if any(abs(x - y) > rtol * scale for x, y in zip(a, b)):
+        if any(abs(x - y) > rtol * (abs(y) + 1e-3 * scale) for x, y in zip(a, b)):
             return False
     return True
 
@@ -55,7 +57,7 @@ def differences(files: Mapping[str, str], out: str | Path) -> list[str]:
     for rel, text in files.items():
         path = out / rel
         old = path.read_text(encoding="utf-8") if path.exists() else ""
-        if old == text or (rel in NUMERIC_FILES and path.exists()
+        if old == text or (NUMERIC_FILES.fullmatch(rel) and path.exists()
                            and numerically_equal(old, text)):
             continue
         if not path.exists():
