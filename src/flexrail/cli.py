@@ -51,9 +51,11 @@ def _parser() -> argparse.ArgumentParser:
                      help="folder for the figures (default: ./results)")
     run.add_argument("--json", metavar="FILE", help="write the flexrail-results/1 file")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    run.add_argument("--truth-order", type=int, default=12, metavar="N",
-                     help="also evaluate the controller on the plant with Padé order N "
-                          "(default 12: delays within 1 %%; 0 skips it)")
+    run.add_argument("--front", type=int, default=4, metavar="N",
+                     help="points of the trade-off front of Fig. 7 (default 4; 0 skips it)")
+    run.add_argument("--speeds", metavar="KMH,...", default="",
+                     help="also report the default controller at these speeds (km/h) beside "
+                          "a design retuned at each, e.g. 200,250,300,360")
 
     tune = sub.add_parser("tune", help="search the LQG weights for the default targets")
     _add_params(tune)
@@ -131,19 +133,27 @@ def cmd_run(args) -> int:
     import json
     import time
 
-    from flexrail.runtime.comparison import compare, results_document
+    from flexrail.errors import ParameterError
+    from flexrail.runtime.comparison import Settings, compare, results_document
     from flexrail.runtime.model import load_model
     from flexrail.runtime.tables import format_tables
+    if not 0 <= args.front <= 50:
+        raise ParameterError("--front", args.front, "must be an integer from 0 to 50")
+    speeds = []
+    for text in filter(None, (v.strip() for v in args.speeds.split(","))):
+        try:
+            v = float(text)
+        except ValueError:
+            raise ParameterError("--speeds", text, "must be speeds in km/h, e.g. "
+                                 "200,250,300,360") from None
+        if not (v == v and 0 < v <= 600):
+            raise ParameterError("--speeds", text, "each speed must be in (0, 600] km/h")
+        speeds.append(v)
     t0 = time.perf_counter()
     model = load_model(args.model)
-    _progress("designing the LQG controller")
-    from flexrail.params import MAX_PADE_ORDER
-    from flexrail.runtime.comparison import Settings
-    if not 0 <= args.truth_order <= MAX_PADE_ORDER:
-        from flexrail.errors import ParameterError
-        raise ParameterError("--truth-order", args.truth_order,
-                             f"must be an integer from 0 (skip) to {MAX_PADE_ORDER}")
-    c = compare(params, model, Settings(truth_order=args.truth_order), progress=_progress)
+    _progress("designing the controller (Padé design model), evaluating on the exact plant")
+    c = compare(params, model, Settings(front_points=0 if args.no_figures else args.front,
+                                        speeds=tuple(speeds)), progress=_progress)
     figures: list[str] = []
     if not args.no_figures:
         _progress(f"drawing figures into {args.out}/")

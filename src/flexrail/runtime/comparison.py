@@ -1,34 +1,41 @@
-"""Passive versus LQG-active suspension: the paper's Tables III-IV and Figs 2-6, and more.
+"""Passive versus active suspension on the exact-delay plant: Tables III-IV, Figs 2-7.
 
-:func:`compare` designs the LQG for a parameter set, then computes for the passive and
-the active vehicle the exact stationary RMS of every performance output and actuator
-force (Lyapunov), a seeded time-domain simulation (time series and maxima), PSDs of the
-car body accelerations (analytic, and Welch on the simulation), frequency responses from
-the track to ``az_center`` and ``pitch_acc``, and the ride comfort indices.
+:func:`compare` designs the shipped controller for a parameter set
+(:func:`flexrail.runtime.controller.design_default`: LQG on the Padé-12 design model,
+continuous and 1 ms discrete) and evaluates it where the vehicle lives: on the plant with
+the wheel delays exact (:mod:`flexrail.runtime.exact`, DESIGN.md "Track excitation").
+For the passive vehicle, the continuous LQG, the 1 ms discrete LQG (sampled-data, when
+:mod:`flexrail.runtime.sampled` is there) and the skyhook baseline (when
+:mod:`flexrail.runtime.skyhook` is there) it gives the stationary RMS of every output and
+force with the method's error; the exact PSDs, comfort indices and frequency responses;
+a seeded simulation with exactly shifted wheel inputs (time series, maxima).  Below that,
+labelled, the same controller on the paper's Padé-2 design model, for comparison with the
+paper; optionally the trade-off front (Fig. 7) and the figures at other speeds.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
 
 from flexrail.params import PERFORMANCE_OUTPUTS, Parameters
 from flexrail.runtime import comfort
-from flexrail.runtime.lqg import LQGDesign, Plant, closed_loop, design_lqg
+from flexrail.runtime.exact import (ContinuousLoop, LinearController, close_loop, exact_psd,
+                                    exact_rms, improvement, loop_wheel_responses)
 from flexrail.runtime.model import GeneratedModel, VehicleSystems, load_model, systems
-from flexrail.runtime.simulate import (SimulationResult, analytic_psd, frequency_response,
-                                       maxabs, simulate, simulation_rms, stationary_rms,
-                                       welch_psd)
+from flexrail.runtime.simulate import (SimulationResult, maxabs, simulate_wheels,
+                                       simulation_rms, stationary_rms, welch_psd)
 
 # Khadanga & Lee, Tables III and IV (their units; the paper states none for Table III).
 PAPER_TABLE_III = {"az_center": (2.4569, 2.0696), "pitch_acc": (0.2810, 0.2006),
                    "travel_front": (0.0278, 0.0165), "travel_rear": (0.0264, 0.0258)}
 PAPER_TABLE_IV = {"u1": (7892.2, 15.7e3), "u2": (19060.0, 37.5e3)}
 COMFORT_SIGNALS = ("az_center", "az_front", "az_rear")
+CASES = ("passive", "active", "discrete", "skyhook")
 
 
 @dataclass(frozen=True)
@@ -38,22 +45,25 @@ class Settings:
     duration: float = 60.0       # s, seeded simulation
     dt: float = 1e-3             # s, fixed ZOH step
     seed: int = 2026
-    f_min: float = 0.05          # Hz, analytic spectra and responses
+    f_min: float = 0.05          # Hz, spectra and responses
     f_max: float = 50.0
     n_freq: int = 1200
-    truth_order: int = 12        # Padé order of the plant the design is also checked on
+    front_points: int = 0        # Fig. 7: points of the trade-off front (0: none)
+    speeds: tuple[float, ...] = ()   # km/h: the fixed controller at other speeds
 
 
 @dataclass(frozen=True, eq=False)
 class Comparison:
-    """Everything ``flexrail run`` reports, passive and active."""
+    """Everything ``flexrail run`` reports."""
 
     params: Parameters
     model: GeneratedModel
     systems: VehicleSystems
-    design: LQGDesign
+    design: Any                  # flexrail.runtime.design.ControllerDesign
     settings: Settings
-    rms: dict[str, dict[str, float]]
+    rms: dict[str, dict[str, float]]          # case -> output -> exact RMS
+    error: dict[str, float]                   # case -> largest relative method error
+    pade2: dict[str, dict[str, float]]        # the same on the Padé design model (19)
     sim_rms: dict[str, dict[str, float]]
     maxima: dict[str, dict[str, float]]
     comfort: dict[str, dict[str, dict[str, float]]]
@@ -63,28 +73,22 @@ class Comparison:
     response: dict[str, dict[str, np.ndarray]]
     simulation: dict[str, SimulationResult]
     bending_hz: float
-    robustness: Any = None       # RobustnessResult on the truth_order plant, or None
+    skyhook: Any = None
+    front: list = field(default_factory=list)
+    speeds: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
 
     @property
+    def cases(self) -> tuple[str, ...]:
+        return tuple(k for k in CASES if k in self.rms)
+
+    def improvement(self, case: str = "active") -> dict[str, float]:
+        return improvement(self.rms["passive"], self.rms[case])
+
+    @property
     def improvement_percent(self) -> dict[str, float]:
-        return {k: 100.0 * (1.0 - self.rms["active"][k] / self.rms["passive"][k])
-                for k in PERFORMANCE_OUTPUTS}
-
-
-def lqg_weights(params: Parameters, plant: Plant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Q (diagonal over the performance outputs), R (diagonal) and sensor intensities."""
-    lqg = params.lqg
-    Q = np.diag([lqg.Q.get(name, 0.0) for name in plant.performance])
-    R = np.diag(lqg.R)
-    V = np.array([lqg.sensor_noise[s] for s in plant.measurements])
-    return Q, R, V
-
-
-def design(params: Parameters, sys: VehicleSystems) -> tuple[Plant, LQGDesign]:
-    plant = sys.plant()
-    Q, R, V = lqg_weights(params, plant)
-    return plant, design_lqg(plant, Q, R, V)
+        return {k: v for k, v in self.improvement("active").items() if k in PERFORMANCE_OUTPUTS}
 
 
 def bending_frequency(sys: VehicleSystems) -> float:
@@ -96,69 +100,23 @@ def bending_frequency(sys: VehicleSystems) -> float:
     return float(abs(ev[j]) / (2 * math.pi))
 
 
-def _track_filter(sys: VehicleSystems, f_hz: np.ndarray) -> np.ndarray:
-    """H(j2πf) of the shaping filter, from the combined system's track block."""
-    v = sys.values
-    a, b = v["V"] * v["Omega_s"], v["V"] * v["Omega_c"]
-    s = 2j * math.pi * f_hz
-    return a * b / ((s + a) * (s + b))
-
-
-def compare(params: Parameters, model: GeneratedModel | None = None,
-            settings: Settings = Settings(),
-            progress: Callable[[str], None] | None = None) -> Comparison:
-    """Design the LQG and evaluate passive and active vehicles (see module docstring)."""
-    timings: dict[str, float] = {}
-    say = progress or (lambda msg: None)
-
-    def step(name: str, t0: float) -> None:
-        timings[name] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    model = model or load_model()
-    sys = systems(model, params)
-    plant, lqg = design(params, sys)
-    step("design", t0)
-    passive = plant.passive_system()
-    active = closed_loop(plant, lqg)
-    intensity = {"passive": np.array([[sys.W]]), "active": lqg.noise_intensity}
-    loops = {"passive": passive, "active": active}
-
-    t0 = time.perf_counter()
-    rms = {k: stationary_rms(loops[k], intensity[k]) for k in loops}
-    step("lyapunov", t0)
-
-    t0 = time.perf_counter()
-    say(f"simulating {settings.duration:g} s at {1 / settings.dt:g} Hz, passive and active")
-    sims = {k: simulate(loops[k], intensity[k], settings.duration, settings.dt, settings.seed)
-            for k in loops}
-    step("simulation", t0)
-
-    f = np.geomspace(settings.f_min, settings.f_max, settings.n_freq)
-    t0 = time.perf_counter()
-    psd = {k: {n: analytic_psd(loops[k], intensity[k], n, None, f) for n in COMFORT_SIGNALS}
-           for k in loops}
-    welch = {}
-    for k in loops:
-        welch[k] = {}
-        for n in COMFORT_SIGNALS:
-            spec = welch_psd(sims[k], n, nperseg=int(round(10.0 / settings.dt)))
-            welch[k][n] = (spec.f_hz, spec.psd)
-    H = _track_filter(sys, f)
-    response = {k: {n: frequency_response(loops[k], "gamma", n, f) / H
-                    for n in ("az_center", "pitch_acc")} for k in loops}
-    comfort_idx = {k: {n: _comfort(f, psd[k][n]) for n in COMFORT_SIGNALS} for k in loops}
-    step("spectra", t0)
-    robust = None
-    if settings.truth_order and settings.truth_order != params.pade_order:
-        from flexrail.runtime.robustness import evaluate_on_higher_order
-        t0 = time.perf_counter()
-        robust = evaluate_on_higher_order(sys, lqg, settings.truth_order)
-        step("robustness", t0)
-    return Comparison(params, model, sys, lqg, settings, rms,
-                      {k: simulation_rms(sims[k]) for k in loops},
-                      {k: maxabs(sims[k]) for k in loops}, comfort_idx, f, psd, welch,
-                      response, sims, bending_frequency(sys), robust, timings)
+def pade_loop_rms(plant, controller: LinearController | None, V) -> dict[str, float]:
+    """Stationary RMS of [z; u] of ``controller`` on a Padé complete system (a Lyapunov
+    equation: the figure the paper's design model gives)."""
+    n, m = plant.A.shape[0], plant.Bu.shape[1]
+    if controller is None:
+        res = stationary_rms(plant.passive_system(), plant.W)
+        return {k: res[k] for k in plant.performance + plant.control_inputs}
+    c = controller
+    nc, q, r = c.n_states, plant.Bw.shape[1], plant.C1.shape[0]
+    A = np.block([[plant.A, plant.Bu @ c.C], [c.B @ plant.C1, c.A + c.B @ plant.D1 @ c.C]])
+    B = np.block([[plant.Bw, np.zeros((n, r))], [np.zeros((nc, q)), c.B]])
+    C = np.block([[plant.C2, plant.D @ c.C], [np.zeros((m, n)), c.C]])
+    W = np.block([[np.asarray(plant.W), np.zeros((q, r))],
+                  [np.zeros((r, q)), np.diag([V[s] for s in plant.measurements])]])
+    res = stationary_rms((A, B, C, np.zeros((C.shape[0], q + r))), W)
+    names = plant.performance + plant.control_inputs
+    return {k: res[f"y[{i}]"] for i, k in enumerate(names)}
 
 
 def _comfort(f: np.ndarray, psd: np.ndarray) -> dict[str, float]:
@@ -166,33 +124,187 @@ def _comfort(f: np.ndarray, psd: np.ndarray) -> dict[str, float]:
     return {"iso2631_wk_rms": float(idx.a_w), "sperling_wz": float(idx.wz)}
 
 
+def _optional_skyhook(params, model, sys, say):
+    try:
+        from flexrail.runtime import skyhook
+    except ImportError:
+        return None
+    return skyhook.default_skyhook(params, model, sys) if hasattr(
+        skyhook, "default_skyhook") else None
+
+
+def compare(params: Parameters, model: GeneratedModel | None = None,
+            settings: Settings = Settings(),
+            progress: Callable[[str], None] | None = None) -> Comparison:
+    """Design the shipped controller and evaluate it on the exact plant (module docstring)."""
+    from flexrail.runtime.controller import design_default
+    from flexrail.runtime.design import design_plant
+    timings: dict[str, float] = {}
+    say = progress or (lambda msg: None)
+    notes: list[str] = []
+
+    def step(name: str, t0: float) -> None:
+        timings[name] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    model = model or load_model()
+    sys = systems(model, params)
+    design = design_default(params, sys, settings.dt)
+    step("design", t0)
+    veh, trk = sys.exact_vehicle(), sys.track
+    V = design.sensor_noise
+    controllers: dict[str, LinearController | None] = {"passive": None,
+                                                       "active": design.continuous}
+    if design.discrete is not None:
+        controllers["discrete"] = design.discrete
+    sky = _optional_skyhook(params, model, sys, say)
+    if sky is not None:
+        controllers["skyhook"] = sky.controller
+
+    t0 = time.perf_counter()
+    say("exact-delay RMS: passive, LQG continuous, LQG 1 ms, skyhook")
+    rms, err = {}, {}
+    for case, ctrl in controllers.items():
+        noise = None if ctrl is None else (sky.sensor_noise if case == "skyhook" else V)
+        try:
+            res = exact_rms(veh if case != "skyhook" else sky.vehicle, trk, ctrl, noise)
+        except ImportError:
+            notes.append(f"{case}: the sampled-data evaluator is not installed")
+            continue
+        rms[case], err[case] = res.rms, res.max_error
+    step("exact_rms", t0)
+
+    t0 = time.perf_counter()
+    pade_plant = design_plant(sys, params.pade_order)
+    pade2 = {"passive": pade_loop_rms(pade_plant, None, V),
+             "active": pade_loop_rms(pade_plant, design.continuous, V)}
+    step("pade", t0)
+
+    loops: dict[str, ContinuousLoop] = {"passive": close_loop(veh, None),
+                                        "active": close_loop(veh, design.continuous)}
+    noise_of = {"passive": None, "active": V}
+    t0 = time.perf_counter()
+    say(f"simulating {settings.duration:g} s at {1 / settings.dt:g} Hz with exactly "
+        f"shifted wheels, passive and active")
+    sims = {k: simulate_wheels(loops[k], trk, noise_of[k], settings.duration, settings.dt,
+                               settings.seed) for k in loops}
+    step("simulation", t0)
+
+    f = np.geomspace(settings.f_min, settings.f_max, settings.n_freq)
+    w = 2 * math.pi * f
+    t0 = time.perf_counter()
+    psd, welch, response, comfort_idx = {}, {}, {}, {}
+    for k, loop in loops.items():
+        dens = exact_psd(loop, trk, w, noise_of[k]) * 2 * math.pi      # per Hz
+        psd[k] = {n: dens[loop.outputs.index(n)] for n in COMFORT_SIGNALS}
+        welch[k] = {}
+        for n in COMFORT_SIGNALS:
+            spec = welch_psd(sims[k], n, nperseg=int(round(10.0 / settings.dt)))
+            welch[k][n] = (spec.f_hz, spec.psd)
+        Tk = loop_wheel_responses(loop, w)
+        G = np.einsum("okw,kw->ow", Tk, np.exp(-1j * np.outer(trk.delays, w)))
+        response[k] = {n: G[loop.outputs.index(n)] for n in ("az_center", "pitch_acc")}
+        comfort_idx[k] = {n: _comfort(f, psd[k][n]) for n in COMFORT_SIGNALS}
+    step("spectra", t0)
+
+    front = []
+    if settings.front_points:
+        from flexrail.runtime.tune import front as trade_off
+        t0 = time.perf_counter()
+        say(f"trade-off front (Fig. 7): {settings.front_points} points")
+        front = trade_off(params, settings.front_points, model, progress=say, maxiter=40)
+        step("front", t0)
+    speeds = []
+    if settings.speeds:
+        t0 = time.perf_counter()
+        speeds = speed_table(params, model, design, settings.speeds, say)
+        step("speeds", t0)
+    return Comparison(params, model, sys, design, settings, rms, err, pade2,
+                      {k: simulation_rms(sims[k]) for k in sims},
+                      {k: maxabs(sims[k]) for k in sims}, comfort_idx, f, psd, welch,
+                      response, sims, bending_frequency(sys), sky, front, speeds, notes,
+                      timings)
+
+
+@dataclass(frozen=True)
+class SpeedRow:
+    speed_kmh: float
+    fixed: dict[str, float]        # % reduction of the default controller (designed at the
+    retuned: dict[str, float]      # preset's speed) and of a design retuned at this speed
+    fixed_meets: bool
+    retuned_meets: bool
+
+
+def speed_table(params: Parameters, model: GeneratedModel, design, speeds,
+                say: Callable[[str], None]) -> list[SpeedRow]:
+    """The default (fixed) controller on the exact plant at other speeds, beside a design
+    whose weights are retuned there (Nelder-Mead from the default weights, on the exact
+    plant at that speed)."""
+    from flexrail.runtime.tune import margins_of, tune
+    rows = []
+    for v in speeds:
+        p = replace(params, V=float(v) / 3.6)
+        sys = systems(model, p)
+        veh, trk = sys.exact_vehicle(), sys.track
+        passive = exact_rms(veh, trk).rms
+        fixed = exact_rms(veh, trk, design.continuous, design.sensor_noise).rms
+        say(f"retuning at {v:g} km/h")
+        ev = tune(p, model, maxiter=150, grid=False)
+        m_fixed, imp_fixed = margins_of(passive, fixed)
+        rows.append(SpeedRow(float(v), imp_fixed, ev.improvement, min(m_fixed.values()) > 0,
+                             ev.worst > 0))
+    return rows
+
+
 def results_document(c: Comparison, figures: list[str]) -> dict[str, Any]:
-    """DESIGN.md's ``flexrail-results/1`` document."""
+    """DESIGN.md's ``flexrail-results/1`` document (every figure on the exact plant)."""
     names = list(PERFORMANCE_OUTPUTS)
+    acts = list(c.systems.actuators)
     return {
         "format": "flexrail-results/1",
-        "rms": {k: {n: c.rms[k][n] for n in names} for k in ("passive", "active")},
+        "plant": "exact wheel delays",
+        "rms": {k: {n: c.rms[k][n] for n in names} for k in c.cases},
+        "method_error": c.error,
         "improvement_percent": c.improvement_percent,
+        "improvement_percent_by_controller": {
+            k: {n: v for n, v in c.improvement(k).items() if n in names}
+            for k in c.cases if k != "passive"},
         "actuators": {u: {"rms": c.rms["active"][u], "max": c.maxima["active"][u]}
-                      for u in c.systems.actuators},
-        "simulation_rms": {k: {n: c.sim_rms[k][n] for n in names + list(c.systems.actuators)}
+                      for u in acts},
+        "actuators_by_controller": {k: {u: c.rms[k][u] for u in acts}
+                                    for k in c.cases if k != "passive"},
+        "simulation_rms": {k: {n: c.sim_rms[k][n] for n in names + acts}
                            for k in ("passive", "active")},
         "comfort": c.comfort,
-        "robustness": None if c.robustness is None else {
-            "pade_order": c.robustness.order,
-            "rms": {"passive": c.robustness.passive, "active": c.robustness.active},
-            "improvement_percent": c.robustness.improvement_percent},
+        "pade_design_model": {"pade_order": c.params.pade_order,
+                              "rms": c.pade2,
+                              "improvement_percent": improvement(c.pade2["passive"],
+                                                                 c.pade2["active"])},
+        "controller": {"description": c.design.description,
+                       "continuous_states": c.design.continuous.n_states,
+                       "continuous_stable": c.design.continuous.is_stable,
+                       "discrete_states": None if c.design.discrete is None
+                       else c.design.discrete.n_states,
+                       "discrete_stable": None if c.design.discrete is None
+                       else c.design.discrete.is_stable},
+        "front": [{"az_center": e.improvement.get("az_center"),
+                   "pitch_acc": e.improvement.get("pitch_acc")} for e in c.front],
+        "speeds": [{"speed_kmh": r.speed_kmh, "fixed": r.fixed, "retuned": r.retuned,
+                    "fixed_meets_targets": r.fixed_meets,
+                    "retuned_meets_targets": r.retuned_meets} for r in c.speeds],
         "figures": figures,
         "settings": {
             "model": c.model.source, "content_hash": c.model.content_hash,
             "preset": c.params.name, "speed_kmh": c.params.speed_kmh,
             "spectrum": c.params.spectrum.name, "n_modes": c.params.modes,
-            "pade_order": c.params.pade_order, "sensors": list(c.params.lqg.sensors),
+            "pade_order": c.params.pade_order,
+            "design_pade_order": c.params.lqg.design_pade_order,
+            "sensors": list(c.params.lqg.sensors),
             "Q": {n: c.params.lqg.Q.get(n, 0.0) for n in names}, "R": list(c.params.lqg.R),
             "sensor_noise": dict(c.params.lqg.sensor_noise),
             "noise_intensity": c.systems.W,
             "simulation": {"duration_s": c.settings.duration, "dt_s": c.settings.dt,
-                           "seed": c.settings.seed},
+                           "seed": c.settings.seed, "wheels": "exactly shifted"},
             "first_bending_hz": c.bending_hz,
         },
     }

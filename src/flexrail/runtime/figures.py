@@ -10,6 +10,7 @@ from flexrail.runtime.comparison import Comparison
 
 STYLE = {"passive": {"color": "0.45", "lw": 1.0, "label": "passive"},
          "active": {"color": "tab:red", "lw": 1.0, "label": "LQG active"}}
+PLANT = "exact wheel delays"
 
 
 def _save(fig, sink) -> None:
@@ -34,7 +35,7 @@ def _time_series(c: Comparison, name: str, ylabel: str, title: str, sink, span=1
         ax.plot(sim.t[keep], sim.output(name)[keep], **STYLE[k])
     ax.set_xlabel("time (s)")
     ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    ax.set_title(f"{title} ({PLANT})", fontsize=9)
     ax.legend(loc="upper right")
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -55,7 +56,8 @@ def _psd(c: Comparison, sink):
             va="top", fontsize=8, color="tab:blue")
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("PSD of az_center ((m/s²)²/Hz)")
-    ax.set_title("Acceleration PSD at the centre of the car body (analytic; Welch faint)")
+    ax.set_title(f"PSD at the car body centre, {PLANT} (exact; Welch of the simulation faint)",
+                 fontsize=9)
     ax.legend(loc="lower left")
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
@@ -71,7 +73,7 @@ def _bode(c: Comparison, name: str, unit: str, title: str, sink):
     ax.axvline(c.bending_hz, ls="--", color="tab:blue", lw=0.8)
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel(f"|{name} / z_w1| (dB re 1 {unit})")
-    ax.set_title(title)
+    ax.set_title(f"{title} ({PLANT})", fontsize=9)
     ax.legend(loc="lower left")
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
@@ -79,8 +81,42 @@ def _bode(c: Comparison, name: str, unit: str, title: str, sink):
     plt.close(fig)
 
 
+def _front(c: Comparison, sink):
+    """Fig. 7: az_center against pitch_acc reduction on the exact plant, other limits held."""
+    from flexrail.runtime.comparison import PAPER_TABLE_III
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    pts = [(e.improvement["pitch_acc"], e.improvement["az_center"]) for e in c.front
+           if e.improvement]
+    if pts:
+        x, y = zip(*sorted(pts))
+        ax.plot(x, y, "o-", color="tab:blue", lw=1.0, ms=4,
+                label="trade-off front (other limits held)")
+    imp = c.improvement("active")
+    ax.plot([imp["pitch_acc"]], [imp["az_center"]], "*", color="tab:red", ms=12,
+            label="default LQG")
+    if "skyhook" in c.rms:
+        sk = c.improvement("skyhook")
+        ax.plot([sk["pitch_acc"]], [sk["az_center"]], "s", color="tab:green", ms=7,
+                label="skyhook")
+    paper = {k: 100 * (1 - a / p) for k, (p, a) in PAPER_TABLE_III.items()}
+    ax.plot([paper["pitch_acc"]], [paper["az_center"]], "D", color="0.3", ms=7,
+            label="paper (its Pade-2 model)")
+    ax.axhline(60, ls=":", color="0.5", lw=0.8)
+    ax.axvline(50, ls=":", color="0.5", lw=0.8)
+    ax.set_xlabel("pitch_acc RMS reduction (%)")
+    ax.set_ylabel("az_center RMS reduction (%)")
+    ax.set_title(f"Fig. 7  trade-off on the {PLANT}", fontsize=9)
+    ax.legend(loc="lower left", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, sink)
+    plt.close(fig)
+
+
 FIGURES = ("fig2_vertical_acceleration.png", "fig3_pitch_acceleration.png",
-           "fig4_psd_centre.png", "fig5_response_vertical.png", "fig6_response_pitch.png")
+           "fig4_psd_centre.png", "fig5_response_vertical.png", "fig6_response_pitch.png",
+           "fig7_trade_off.png")
 
 
 def render_figures(c: Comparison) -> dict[str, bytes]:
@@ -96,4 +132,5 @@ def render_figures(c: Comparison) -> dict[str, bytes]:
           s[3])
     _bode(c, "pitch_acc", "rad/(m s²)", "Frequency response: track (wheel 1) to pitch "
           "acceleration", s[4])
+    _front(c, s[5])
     return {name: sink.getvalue() for name, sink in sinks.items()}

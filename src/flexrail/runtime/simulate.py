@@ -24,7 +24,7 @@ if TYPE_CHECKING:  # imported where used: python-control loads slowly
 
 __all__ = ["StationaryCovariance", "SimulationResult", "Spectrum", "stationary_covariance",
            "stationary_rms", "zoh_discretise", "zoh_response", "simulate", "simulation_rms",
-           "maxabs", "welch_psd", "analytic_psd", "frequency_response"]
+           "maxabs", "welch_psd", "analytic_psd", "frequency_response", "simulate_wheels"]
 
 Matrices = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -402,3 +402,46 @@ def analytic_psd(sys: control.StateSpace, noise_intensity, output_name: str,
     h = np.asarray(control.frequency_response(sub, omega, squeeze=False).complex)[0]
     Wss = W[np.ix_(cols, cols)]
     return 2.0 * np.real(np.einsum("if,ij,jf->f", h, Wss, h.conj()))
+
+
+def simulate_wheels(loop, track, sensor_noise, duration: float, dt: float, seed: int,
+                    settle: float = 5.0) -> SimulationResult:
+    """Seeded simulation of a loop driven at its wheels by one profile with the delays exact.
+
+    The shaping filter (``track``, a :class:`flexrail.runtime.exact.TrackBlocks`) is run
+    on the grid under band-limited white noise (held over a step, covariance W/dt, exact
+    zero-order hold); wheel k gets the profile and its rate shifted by exactly ζ_k
+    (linear interpolation between grid points where ζ_k is not a multiple of dt); the
+    sensor noise is held over a step with covariance V/dt, undelayed.  ``loop`` is a
+    :class:`flexrail.runtime.exact.ContinuousLoop`; the first ``settle`` s after the
+    filter has run for ζ₄ are discarded, so the record starts near stationarity.
+    """
+    if not (np.isfinite(dt) and dt > 0):
+        raise ParameterError("dt", dt, "time step must be finite and > 0")
+    if not (np.isfinite(duration) and duration >= dt):
+        raise ParameterError("duration", duration, f"must be finite and >= dt = {dt}")
+    n = int(round(duration / dt)) + 1
+    lead = int(np.ceil(float(np.max(track.delays)) / dt)) + 2
+    pre = int(round(settle / dt))
+    total = n + pre + lead
+    rng = np.random.default_rng(seed)
+    gamma = rng.standard_normal(total) * np.sqrt(track.W / dt)
+    Af, Bf, Cf = track.Af, track.Bf, track.Cf
+    Xf = zoh_response((Af, Bf, Cf, np.zeros((Cf.shape[0], 1))), gamma[:, None], dt)
+    prof, rate = Xf[:, 0], Xf[:, 1]
+    t_grid = np.arange(total) * dt
+    t_out = t_grid[lead:]                 # loop time runs from the first index with a past
+    U = np.empty((t_out.size, 8 + len(loop.sensors)))
+    for k, tau in enumerate(track.delays):
+        U[:, k] = np.interp(t_out - tau, t_grid, rate)
+        U[:, 4 + k] = np.interp(t_out - tau, t_grid, prof)
+    V = np.zeros(len(loop.sensors)) if sensor_noise is None else np.asarray(
+        [sensor_noise[s] for s in loop.sensors] if isinstance(sensor_noise, dict)
+        else sensor_noise, dtype=float)
+    U[:, 8:] = rng.standard_normal((t_out.size, len(loop.sensors))) * np.sqrt(V / dt)
+    B = np.hstack([loop.B_rate, loop.B_disp, loop.B_noise])
+    Y = zoh_response((loop.A, B, loop.C, np.zeros((loop.C.shape[0], B.shape[1]))), U, dt)
+    keep = slice(pre, pre + n)
+    names = tuple(f"zw{k}_dot" for k in range(1, 5)) + tuple(f"zw{k}" for k in range(1, 5)) \
+        + tuple(f"theta_{s}" for s in loop.sensors)
+    return SimulationResult(np.arange(n) * dt, Y[keep], tuple(loop.outputs), U[keep], names)

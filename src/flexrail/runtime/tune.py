@@ -155,8 +155,8 @@ class Progress:
 
 
 def tune(params: Parameters, model: GeneratedModel | None = None, maxiter: int = 300,
-         progress: Callable[[str], None] | None = None, start: LQGSettings | None = None
-         ) -> Evaluation:
+         progress: Callable[[str], None] | None = None, start: LQGSettings | None = None,
+         grid: bool = True) -> Evaluation:
     """Grid, then Nelder-Mead on the smallest margin; returns the best evaluation.
 
     ``start`` (default: ``params.lqg``) joins the grid as a candidate, so a tune never
@@ -164,7 +164,8 @@ def tune(params: Parameters, model: GeneratedModel | None = None, maxiter: int =
     """
     problem = Problem.of(params, model)
     base = start or params.lqg
-    points = [vector_of(base)] + [_grid_point(x) for x in itertools.product(*GRID)]
+    points = [vector_of(base)] + ([_grid_point(x) for x in itertools.product(*GRID)]
+                                  if grid else [])
     bar = Progress(len(points) + maxiter + 1, progress)
     best_x, best = None, None
     for x in points:
