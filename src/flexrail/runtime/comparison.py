@@ -91,6 +91,18 @@ class Comparison:
         return {k: v for k, v in self.improvement("active").items() if k in PERFORMANCE_OUTPUTS}
 
 
+def design(params: Parameters, sys: VehicleSystems):
+    """(plant, LQGDesign): the LQG of ``params``'s weights on the generated complete system
+    (the paper's design model, Padé order ``pade_order``), continuous, unreduced.  Not the
+    shipped controller (:func:`flexrail.runtime.controller.design_default`); kept for the
+    continuous-to-discrete tools and their tests."""
+    from flexrail.runtime.design import lqg_weights
+    from flexrail.runtime.lqg import design_lqg
+    plant = sys.plant()
+    Q, R, V = lqg_weights(params, plant)
+    return plant, design_lqg(plant, Q, R, V)
+
+
 def bending_frequency(sys: VehicleSystems) -> float:
     """Frequency (Hz) of the passive vehicle's mode with the largest q1 participation."""
     A = sys.vehicle["A"]

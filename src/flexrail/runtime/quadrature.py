@@ -106,7 +106,7 @@ def _noise_density(loop, V, omega) -> np.ndarray:
 
 
 def _beyond(density, omega_max: float, m: int) -> np.ndarray:
-    """:math:`\int_{\omega_{max}}^\infty f\,d\omega` with ω = ω_max/t, t on geometric
+    """:math:`\\int_{\\omega_{max}}^\\infty f\\,d\\omega` with ω = ω_max/t, t on geometric
     panels of (2⁻⁵⁰, 1] (the rest contributes nothing for an integrand that falls at
     least like ω⁻²)."""
     breaks = 2.0 ** -np.arange(50, -1, -1, dtype=float)
@@ -118,8 +118,8 @@ def delayed_variance(loop, track, V: np.ndarray, rtol: float = 1e-10
                      ) -> tuple[np.ndarray, np.ndarray]:
     """Variance of every loop output and its absolute error estimate, by quadrature.
 
-    :math:`\sigma^2 = \int_0^\infty |\sum_k T_k e^{-j\omega\zeta_k}|^2 S_t\,d\omega
-    + \int_0^\infty \sum_j |T_{\theta j}|^2 V_j/\pi \, d\omega`.  The track part is
+    :math:`\\sigma^2 = \\int_0^\\infty |\\sum_k T_k e^{-j\\omega\\zeta_k}|^2 S_t\\,d\\omega
+    + \\int_0^\\infty \\sum_j |T_{\\theta j}|^2 V_j/\\pi \\, d\\omega`.  The track part is
     integrated on [0, ω_max], ω_max doubling until a bound of the rest is below ``rtol``
     of the variance; the sensor-noise part (no delays, so no oscillation) on [0, ω_max]
     and beyond it after ω = ω_max/t.  The error is :math:`|I_{32} - I_{16}|` plus the
