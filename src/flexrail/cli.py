@@ -21,8 +21,16 @@ def _add_params(p: argparse.ArgumentParser) -> None:
                    help="override one parameter (repeatable), e.g. --set Ks=400000")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (the usage is one ``--help`` away), status 2."""
+
+    def error(self, message: str):
+        _error(f"error: {message} (see `{self.prog} --help`)")
+        raise SystemExit(2)
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="flexrail", description="Flexible-bodied railway vehicle model generator "
         "with LQG active secondary suspension (Khadanga & Lee).")
     parser.add_argument("--version", action="version", version=f"flexrail {__version__}")
@@ -74,8 +82,10 @@ def _load(args):
 
 def cmd_generate(args) -> int:
     params = _load(args)
-    from flexrail.emit import write
+    from flexrail.emit import check_output_folder, write
     from flexrail.generation import generated_files
+    if not args.check:
+        check_output_folder(args.out)      # before the derivation, not after
     ir, dlqg, files, note = generated_files(params)
     out = Path(args.out)
     if note:
@@ -121,6 +131,11 @@ def cmd_run(args) -> int:
     from flexrail.runtime.model import load_model
     from flexrail.runtime.tables import format_tables
     t0 = time.perf_counter()
+    from flexrail.emit import check_output_file, check_output_folder
+    if not args.no_figures:
+        check_output_folder(args.out)
+    if args.json:
+        check_output_file(args.json)
     model = load_model(args.model)
     _progress("designing the LQG controller")
     from flexrail.params import MAX_PADE_ORDER
@@ -141,9 +156,8 @@ def cmd_run(args) -> int:
         print("\nfigures: " + " ".join(figures))
     if args.json:
         doc = results_document(c, figures)
-        from flexrail.emit import write
-        target = Path(args.json)
-        write({target.name: json.dumps(doc, indent=1) + "\n"}, target.parent)
+        from flexrail.emit import write_file
+        write_file(args.json, json.dumps(doc, indent=1) + "\n")
         print(f"results: {args.json}")
     print(f"done in {time.perf_counter() - t0:.1f} s")
     return 0
@@ -160,7 +174,8 @@ def cmd_export_controller(args) -> int:
     params = _load(args)
     from flexrail.params import parse_sample_time
     dt = parse_sample_time(args.dt, "--dt")
-    from flexrail.emit import c_controller, write
+    from flexrail.emit import c_controller, check_output_folder, write
+    check_output_folder(args.out)
     from flexrail.runtime.comparison import design
     from flexrail.runtime.controller import (controller_context, export_controller,
                                              sampled_data_loop)
@@ -201,14 +216,45 @@ COMMANDS = {"generate": cmd_generate, "run": cmd_run, "tune": cmd_tune,
             "track-report": cmd_track_report, "export-controller": cmd_export_controller}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = _parser()
-    args = parser.parse_args(argv)
+def _error(message: str) -> None:
+    """One line on stderr; a closed stderr is no reason for a traceback."""
     try:
-        return COMMANDS[args.command](args)
+        print(f"flexrail: {message}", file=sys.stderr, flush=True)
+    except OSError:
+        pass
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe: point stdout at /dev/null so the exit flush does not fail."""
+    import os
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command: 0 on success; a user mistake or an OS fault is one line on stderr
+    and status 2; Ctrl-C is one line and 130; a closed stdout (``| head``) ends quietly."""
+    from flexrail.errors import describe_os_error
+    try:
+        args = _parser().parse_args(argv)
+        status = COMMANDS[args.command](args)
+        sys.stdout.flush()     # a broken pipe shows here, not at exit
+        return status
     except FlexrailError as exc:
-        print(f"flexrail: error: {exc}", file=sys.stderr)
+        _error(f"error: {exc}")
         return 2
+    except BrokenPipeError:
+        _quiet_stdout()
+        return 141          # as a shell reports a process ended by SIGPIPE
+    except OSError as exc:
+        _error(f"error: {describe_os_error(exc)}")
+        return 2
+    except KeyboardInterrupt:
+        _error("interrupted")
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -11,6 +11,10 @@ class FlexrailError(Exception):
     """Base class of every error flexrail reports to a user without a traceback."""
 
 
+MISSING = object()
+"""The ``value`` of a :class:`ParameterError` for a parameter that was not given at all."""
+
+
 class ParameterError(FlexrailError, ValueError):
     """A parameter is unknown, missing, of the wrong type or outside its allowed range."""
 
@@ -18,7 +22,10 @@ class ParameterError(FlexrailError, ValueError):
         self.name = name
         self.value = value
         self.allowed = allowed
-        super().__init__(f"parameter '{name}' = {value!r}: {allowed}")
+        if value is MISSING:
+            super().__init__(f"parameter '{name}' is missing: {allowed}")
+        else:
+            super().__init__(f"parameter '{name}' = {value!r}: {allowed}")
 
 
 class ModelError(FlexrailError):
@@ -27,3 +34,22 @@ class ModelError(FlexrailError):
 
 class DesignError(FlexrailError):
     """The LQG design failed (no stabilising Riccati solution, unobservable sensors, ...)."""
+
+
+class FileError(FlexrailError):
+    """A file or folder cannot be read or written (missing, unreadable, not UTF-8, a
+    folder where a file is expected, a read-only or full disk); the message names it."""
+
+    def __init__(self, path: object, problem: str) -> None:
+        self.path = str(path)
+        self.problem = problem
+        super().__init__(f"{path}: {problem}")
+
+
+def describe_os_error(exc: OSError, path: object = None) -> str:
+    """``exc`` as one line naming the path: ``'d/r.json: Is a directory'``."""
+    where = path if path is not None else (exc.filename if exc.filename is not None else "")
+    what = exc.strerror or str(exc) or type(exc).__name__
+    if exc.filename2 is not None and path is None:
+        where = f"{exc.filename} -> {exc.filename2}"
+    return f"{where}: {what}" if where != "" else what

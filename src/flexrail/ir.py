@@ -21,8 +21,8 @@ class ParameterInfo:
     unit: str
     description: str
     value: float            # at the preset the model was generated from
-    low: float              # exclusive lower bound (the schema's)
-    high: float | None      # inclusive upper bound, None for unbounded
+    low: float              # inclusive lower bound (the schema's physical range)
+    high: float             # inclusive upper bound
     group: str              # "vehicle" or "track"
 
 

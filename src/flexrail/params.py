@@ -20,7 +20,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-from flexrail.errors import ParameterError
+from flexrail.errors import MISSING, FileError, ParameterError
 
 __all__ = [
     "ParamSpec",
@@ -37,6 +37,8 @@ __all__ = [
     "track_spectra",
     "parse_override",
     "parse_sample_time",
+    "check_symbol_values",
+    "SPEED_KMH",
 ]
 
 MAX_MODES = 10
@@ -63,46 +65,72 @@ DEFAULT_MEASUREMENTS: tuple[str, ...] = ("az_front", "az_rear", "travel_front", 
 class ParamSpec:
     """One scalar parameter of the schema: its symbol, SI unit, meaning and allowed range.
 
-    ``low`` is an exclusive lower bound, ``high`` an inclusive upper bound.
+    ``low`` and ``high`` are inclusive, finite, positive bounds: the physical range of the
+    quantity (below), which the generated C check (``flexrail_params_check``) enforces too.
     """
 
     name: str
     unit: str
     description: str
-    low: float = 0.0
-    high: float = math.inf
+    low: float
+    high: float
 
     @property
     def allowed(self) -> str:
-        if math.isinf(self.high):
-            return f"must be a finite number > {self.low:g} ({self.unit})"
-        return f"must be a finite number in ({self.low:g}, {self.high:g}] ({self.unit})"
+        return f"must be a finite number in [{self.low:g}, {self.high:g}] ({self.unit})"
+
+    def admits(self, value: float) -> bool:
+        """Whether ``value`` (a float) is finite and within [low, high]."""
+        return math.isfinite(value) and self.low <= value <= self.high
 
 
+# Physical ranges.  Each spans every railway vehicle (and more): masses from a light
+# trolley to a heavy freight unit (1e2-1e7 kg, the E6 car body 2.6e4 kg); inertias from
+# a 100 kg, 1 m bogie to a 1e7 kg, 100 m body (M L^2 / 12); suspension stiffnesses of
+# 1e3-1e10 N/m (E6: 3.6e5 secondary, 2.4e6 primary) and dampings of 10-1e8 N s/m; car
+# bodies 1-100 m long (E6 24.5 m), half wheelbases 0.1-10 m, bogie centres 0.5-50 m from
+# the body centre; bending stiffness 1e5-1e13 N m^2 (E6 2.2e9, an aluminium body) and
+# Kelvin-Voigt damping 1-1e10 N m^2 s (E6 7.4e5).  No entry admits 0, so a subnormal,
+# -0.0, 1e+-300 or a NaN is refused.
 # Table II of the paper, in the schema's (and the generated C struct's) order.
 VEHICLE_SCHEMA: tuple[ParamSpec, ...] = (
-    ParamSpec("Mb", "kg", "car body mass"),
-    ParamSpec("Mt", "kg", "bogie mass"),
-    ParamSpec("Ib", "kg m^2", "car body pitch moment of inertia"),
-    ParamSpec("It", "kg m^2", "bogie pitch moment of inertia"),
-    ParamSpec("Cs", "N s/m", "secondary suspension damping, per bogie"),
-    ParamSpec("Cp", "N s/m", "primary suspension damping, per wheelset"),
-    ParamSpec("Ks", "N/m", "secondary suspension stiffness, per bogie"),
-    ParamSpec("Kp", "N/m", "primary suspension stiffness, per wheelset"),
-    ParamSpec("L", "m", "car body length"),
-    ParamSpec("Lw", "m", "half of the bogie wheelbase"),
-    ParamSpec("Lb", "m", "distance from the car body centre to a bogie centre"),
-    ParamSpec("EI", "N m^2", "car body bending stiffness"),
-    ParamSpec("muI", "N m^2 s", "car body internal (Kelvin-Voigt) damping"),
+    ParamSpec("Mb", "kg", "car body mass", 1e2, 1e7),
+    ParamSpec("Mt", "kg", "bogie mass", 1e2, 1e7),
+    ParamSpec("Ib", "kg m^2", "car body pitch moment of inertia", 1.0, 1e10),
+    ParamSpec("It", "kg m^2", "bogie pitch moment of inertia", 1.0, 1e9),
+    ParamSpec("Cs", "N s/m", "secondary suspension damping, per bogie", 10.0, 1e8),
+    ParamSpec("Cp", "N s/m", "primary suspension damping, per wheelset", 10.0, 1e8),
+    ParamSpec("Ks", "N/m", "secondary suspension stiffness, per bogie", 1e3, 1e10),
+    ParamSpec("Kp", "N/m", "primary suspension stiffness, per wheelset", 1e3, 1e10),
+    ParamSpec("L", "m", "car body length", 1.0, 100.0),
+    ParamSpec("Lw", "m", "half of the bogie wheelbase", 0.1, 10.0),
+    ParamSpec("Lb", "m", "distance from the car body centre to a bogie centre", 0.5, 50.0),
+    ParamSpec("EI", "N m^2", "car body bending stiffness", 1e5, 1e13),
+    ParamSpec("muI", "N m^2 s", "car body internal (Kelvin-Voigt) damping", 1.0, 1e10),
 )
+
+# Speed 1-600 km/h (the rail speed record is 575 km/h).  Track: A_v within the published
+# spectra (presets/track_spectra.toml: German low 4.032e-7 m rad to FRA class 1
+# 1.2107e-4 m rad) divided and multiplied by 100, rounded outward; the cut-off
+# wavenumbers within their published values (0.0206-0.8246 rad/m) divided and multiplied
+# by 100, rounded outward: wavelengths of about 6 cm to 30 km.
+SPEED_KMH = ParamSpec("speed_kmh", "km/h", "vehicle speed", 1.0, 600.0)
 
 # Operating point and track (eqs 17-19).  V is derived from speed_kmh.
 TRACK_SCHEMA: tuple[ParamSpec, ...] = (
-    ParamSpec("V", "m/s", "vehicle speed (given as speed_kmh in km/h)", 0.0, 1000.0 / 3.6),
-    ParamSpec("Av", "m rad", "track roughness coefficient"),
-    ParamSpec("Omega_c", "rad/m", "track spectrum cut-off wavenumber"),
-    ParamSpec("Omega_s", "rad/m", "track spectrum second cut-off wavenumber"),
+    ParamSpec("V", "m/s", "vehicle speed (given as speed_kmh in km/h)",
+              SPEED_KMH.low / 3.6, SPEED_KMH.high / 3.6),
+    ParamSpec("Av", "m rad", "track roughness coefficient", 4e-9, 1.3e-2),
+    ParamSpec("Omega_c", "rad/m", "track spectrum cut-off wavenumber", 2e-4, 100.0),
+    ParamSpec("Omega_s", "rad/m", "track spectrum second cut-off wavenumber", 2e-4, 100.0),
 )
+
+# LQG weights and sensor noise are not physical quantities of the vehicle; their ranges
+# keep the Riccati equations well inside double precision (the defaults are 3e-3-1.2e6
+# for Q, 6e-9 for R, 1e-8-1e-6 for the noise intensities).
+Q_RANGE = (0.0, 1e12)          # (output unit)^-2; 0 leaves an output unweighted
+R_RANGE = (1e-16, 1.0)         # N^-2
+NOISE_RANGE = (1e-16, 1.0)     # (sensor unit)^2 s
 
 _VEHICLE = {s.name: s for s in VEHICLE_SCHEMA}
 _TRACK = {s.name: s for s in TRACK_SCHEMA}
@@ -163,13 +191,22 @@ class Parameters:
 
 
 # ---------------------------------------------------------------- validation helpers
-def _check_float(spec: ParamSpec, value: Any) -> float:
+def _check_float(spec: ParamSpec, value: Any, name: str | None = None) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(spec.name, value, spec.allowed)
-    v = float(value)
-    if not math.isfinite(v) or not (spec.low < v <= spec.high):
-        raise ParameterError(spec.name, value, spec.allowed)
+        raise ParameterError(name or spec.name, value, spec.allowed)
+    try:
+        v = float(value)
+    except OverflowError:          # an integer beyond any double
+        raise ParameterError(name or spec.name, value, spec.allowed) from None
+    if not spec.admits(v):
+        raise ParameterError(name or spec.name, value, spec.allowed)
     return v
+
+
+def _table(name: str, value: Any, what: str = "a table") -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ParameterError(name, value, f"must be {what} (a [{name}] section in TOML)")
+    return value
 
 
 def _check_int(name: str, value: Any, low: int, high: int) -> int:
@@ -184,6 +221,7 @@ def _check_int(name: str, value: Any, low: int, high: int) -> int:
 
 
 def _check_vehicle(vehicle: Mapping[str, Any]) -> dict[str, float]:
+    vehicle = _table("vehicle", vehicle, "a table of Table II's parameters")
     for key in vehicle:
         if key not in _VEHICLE:
             raise ParameterError(key, vehicle[key],
@@ -191,14 +229,37 @@ def _check_vehicle(vehicle: Mapping[str, Any]) -> dict[str, float]:
     out = {}
     for spec in VEHICLE_SCHEMA:
         if spec.name not in vehicle:
-            raise ParameterError(spec.name, None, f"missing; {spec.allowed}")
+            raise ParameterError(spec.name, MISSING, spec.allowed)
         out[spec.name] = _check_float(spec, vehicle[spec.name])
-    if not out["Lb"] < out["L"] / 2:
-        raise ParameterError("Lb", out["Lb"], f"must be < L/2 = {out['L'] / 2:g} m")
-    if not out["Lw"] < out["Lb"]:
-        raise ParameterError("Lw", out["Lw"],
-                             f"must be < Lb = {out['Lb']:g} m (the bogies would overlap)")
+    _check_geometry(out)
     return out
+
+
+def _check_geometry(values: Mapping[str, float]) -> None:
+    """The rules between parameters (the generated C checks the same, in this order)."""
+    if not values["Lb"] < values["L"] / 2:
+        raise ParameterError("Lb", values["Lb"], f"must be < L/2 = {values['L'] / 2:g} m")
+    if not values["Lw"] < values["Lb"]:
+        raise ParameterError("Lw", values["Lw"],
+                             f"must be < Lb = {values['Lb']:g} m (the bogies would overlap)")
+
+
+def check_symbol_values(values: Mapping[str, Any]) -> None:
+    """Check SI symbol values (as the generated model's functions take them): every field
+    of :data:`VEHICLE_SCHEMA` in order, the geometry, then :data:`TRACK_SCHEMA` in order.
+
+    The same rules, in the same order, as the generated C ``flexrail_params_check``; raises
+    :class:`ParameterError` naming the first bad field.
+    """
+    for spec in VEHICLE_SCHEMA:
+        if spec.name not in values:
+            raise ParameterError(spec.name, MISSING, spec.allowed)
+        _check_float(spec, values[spec.name])
+    _check_geometry(values)
+    for spec in TRACK_SCHEMA:
+        if spec.name not in values:
+            raise ParameterError(spec.name, MISSING, spec.allowed)
+        _check_float(spec, values[spec.name])
 
 
 def track_spectra() -> dict[str, TrackSpectrum]:
@@ -213,6 +274,7 @@ def track_spectra() -> dict[str, TrackSpectrum]:
 
 
 def _spectrum(track: Mapping[str, Any]) -> TrackSpectrum:
+    track = _table("track", track)
     spectra = track_spectra()
     known = {"spectrum", "Av", "Omega_c", "Omega_s"}
     for key in track:
@@ -220,7 +282,7 @@ def _spectrum(track: Mapping[str, Any]) -> TrackSpectrum:
             raise ParameterError(f"track.{key}", track[key],
                                  f"unknown track setting; known: {', '.join(sorted(known))}")
     name = track.get("spectrum", "FRA6")
-    if name not in spectra:
+    if not isinstance(name, str) or name not in spectra:
         raise ParameterError("spectrum", name, f"must be one of {', '.join(spectra)}")
     base = spectra[name]
     overrides = {k: _check_float(_TRACK[k], track[k]) for k in ("Av", "Omega_c", "Omega_s")
@@ -232,6 +294,7 @@ def _spectrum(track: Mapping[str, Any]) -> TrackSpectrum:
 
 def _lqg(section: Mapping[str, Any]) -> LQGSettings:
     """Validate the ``[lqg]`` table (already merged over the preset's)."""
+    section = _table("lqg", section)
     known = {"sensors", "Q", "R", "sensor_noise"}
     for key in section:
         if key not in known:
@@ -254,11 +317,12 @@ def _lqg(section: Mapping[str, Any]) -> LQGSettings:
         if k not in PERFORMANCE_OUTPUTS:
             raise ParameterError(f"lqg.Q.{k}", v,
                                  f"unknown output; known: {', '.join(PERFORMANCE_OUTPUTS)}")
-        q[k] = _nonneg(f"lqg.Q.{k}", v)
+        q[k] = _weight(f"lqg.Q.{k}", v, Q_RANGE, f"({SIGNALS[k][0]})^-2")
     r = section.get("R")
     if (not isinstance(r, (list, tuple)) or len(r) != 2):
-        raise ParameterError("lqg.R", r, "must be a list of 2 positive weights (u1, u2), N^-2")
-    r = tuple(_positive(f"lqg.R[{i}]", v) for i, v in enumerate(r))
+        raise ParameterError("lqg.R", r, f"must be a list of 2 weights (u1, u2), each a finite "
+                             f"number in [{R_RANGE[0]:g}, {R_RANGE[1]:g}] N^-2")
+    r = tuple(_weight(f"lqg.R{i + 1}", v, R_RANGE, "N^-2") for i, v in enumerate(r))
     noise_in = section.get("sensor_noise", {})
     if not isinstance(noise_in, Mapping):
         raise ParameterError("lqg.sensor_noise", noise_in, "must be a table of sensor = intensity")
@@ -267,25 +331,17 @@ def _lqg(section: Mapping[str, Any]) -> LQGSettings:
         if k not in SIGNALS:
             raise ParameterError(f"lqg.sensor_noise.{k}", v,
                                  f"unknown sensor; known: {', '.join(SIGNALS)}")
-        noise[k] = _positive(f"lqg.sensor_noise.{k}", v)
+        noise[k] = _weight(f"lqg.sensor_noise.{k}", v, NOISE_RANGE, f"({SIGNALS[k][0]})^2 s")
     for s in sensors:
         if s not in noise:
-            raise ParameterError(f"lqg.sensor_noise.{s}", None,
-                                 "missing: every sensor needs a noise intensity > 0")
+            raise ParameterError(f"lqg.sensor_noise.{s}", MISSING,
+                                 "every sensor needs a noise intensity")
     noise = {s: noise[s] for s in sensors}
     return LQGSettings(tuple(sensors), q, r, noise)
 
 
-def _nonneg(name: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-        raise ParameterError(name, v, "must be a finite number >= 0")
-    return float(v)
-
-
-def _positive(name: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-        raise ParameterError(name, v, "must be a finite number > 0")
-    return float(v)
+def _weight(name: str, v: Any, bounds: tuple[float, float], unit: str) -> float:
+    return _check_float(ParamSpec(name, unit, name, *bounds), v)
 
 
 # ---------------------------------------------------------------- parsing
@@ -313,11 +369,10 @@ def parse_sample_time(value: Any, name: str = "dt") -> float:
 
 def parse_override(text: str) -> tuple[str, Any]:
     """Parse one ``--set NAME=VALUE`` override: a number, or a string for ``spectrum``."""
-    if "=" not in text:
-        raise ParameterError(text, None, "an override must be written NAME=VALUE")
+    if "=" not in text or not text.split("=", 1)[0].strip():
+        raise ParameterError(f"--set {text}", MISSING,
+                             "an override must be written NAME=VALUE, e.g. --set Ks=400000")
     name, raw = (s.strip() for s in text.split("=", 1))
-    if not name:
-        raise ParameterError(text, None, "an override must be written NAME=VALUE")
     if name in ("spectrum",) or name.startswith("lqg.sensors"):
         if name == "lqg.sensors":
             return name, [s.strip() for s in raw.split(",") if s.strip()]
@@ -349,9 +404,11 @@ def _apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> None:
             if len(parts) == 3 and parts[1] in ("Q", "sensor_noise"):
                 section.setdefault(parts[1], {})[parts[2]] = value
             elif name in ("lqg.R1", "lqg.R2"):
-                r = list(section.get("R", [1.0, 1.0]))
-                r[int(name[-1]) - 1] = value
-                section["R"] = r
+                r = section.get("R", [1.0, 1.0])
+                if isinstance(r, (list, tuple)) and len(r) == 2:   # else lqg.R is reported
+                    r = list(r)
+                    r[int(name[-1]) - 1] = value
+                    section["R"] = r
             elif name == "lqg.sensors":
                 section["sensors"] = value
             else:
@@ -376,10 +433,22 @@ def _merge(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
+    """A parameter file: any fault to read it is one line naming it (``--params``)."""
     try:
-        return tomllib.loads(path.read_text())
+        data = path.read_bytes()
     except FileNotFoundError:
         raise ParameterError("--params", str(path), "file not found") from None
+    except IsADirectoryError:
+        raise ParameterError("--params", str(path), "is a folder, not a TOML file") from None
+    except OSError as exc:
+        raise FileError(f"--params {path}", exc.strerror or str(exc)) from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ParameterError("--params", str(path), f"is not UTF-8 text (byte {exc.start}: "
+                             f"{data[exc.start:exc.start + 1]!r})") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError("--params", str(path), f"is not valid TOML ({exc})") from None
 
@@ -409,6 +478,12 @@ def load_parameters(path: str | Path | None = None, overrides: Iterable[str] = (
             if key not in known:
                 raise ParameterError(key, user[key],
                                      f"unknown table; known: {', '.join(sorted(known))}")
+        for key in ("name", "source", "base"):
+            if key in user and not isinstance(user[key], str):
+                raise ParameterError(key, user[key], "must be a string")
+        for key in ("vehicle", "operation", "track", "model", "lqg"):
+            if key in user:
+                _table(key, user[key])
         base = user.get("base")
         if base is None:
             # a file without `base` describes its vehicle and operating point completely;
@@ -434,16 +509,16 @@ def load_parameters(path: str | Path | None = None, overrides: Iterable[str] = (
 
 def _validate(data: Mapping[str, Any]) -> Parameters:
     vehicle = _check_vehicle(data.get("vehicle", {}))
-    operation = dict(data.get("operation", {}))
+    operation = dict(_table("operation", data.get("operation", {})))
     for key in operation:
         if key != "speed_kmh":
             raise ParameterError(f"operation.{key}", operation[key],
                                  "unknown operation setting; known: speed_kmh")
-    speed = operation.get("speed_kmh")
-    speed_spec = ParamSpec("speed_kmh", "km/h", "vehicle speed", 0.0, 1000.0)
-    V = _check_float(speed_spec, speed) / 3.6
+    if "speed_kmh" not in operation:
+        raise ParameterError("speed_kmh", MISSING, SPEED_KMH.allowed)
+    V = _check_float(SPEED_KMH, operation["speed_kmh"]) / 3.6
     spectrum = _spectrum(data.get("track", {}))
-    model = dict(data.get("model", {}))
+    model = dict(_table("model", data.get("model", {})))
     for key in model:
         if key not in ("modes", "pade_order"):
             raise ParameterError(f"model.{key}", model[key],

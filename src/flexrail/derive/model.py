@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import sympy as sp
 
@@ -73,8 +71,8 @@ def build_model(params: Parameters) -> ModelIR:
                               float(proj.omega.xreplace(subs)), float(proj.zeta.xreplace(subs))))
 
     pinfo = tuple(
-        ParameterInfo(s.name, s.unit, s.description, float(values[s.name]), s.low,
-                      None if math.isinf(s.high) else s.high, group)
+        ParameterInfo(s.name, s.unit, s.description, float(values[s.name]), float(s.low),
+                      float(s.high), group)
         for group, schema in (("vehicle", VEHICLE_SCHEMA), ("track", TRACK_SCHEMA))
         for s in schema)
     spectrum = {"name": params.spectrum.name, "source": params.spectrum.source,

@@ -1,19 +1,20 @@
 """Emitters: one module per target; pure ``render(context)`` kept apart from ``write()``.
 
-``render_all(ir)`` returns ``{relative_path: text}`` for every target; :func:`write` is the
-only function in flexrail that puts files on disk (generated code, and the figures and
+``render_all(ir)`` returns ``{relative_path: text}`` for every target, the folder's
+manifest included; :func:`write` (in :mod:`flexrail.emit.writer`) is the only function in
+flexrail that puts files on disk (generated code, the controller, and the figures and
 results file of ``flexrail run``).
 """
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
-from pathlib import Path
 from typing import Mapping
 
+from flexrail.emit.writer import check_output_file, check_output_folder, write, write_file
 from flexrail.ir import ModelIR
+
+__all__ = ["header", "render_all", "write", "write_file", "check_output_file",
+           "check_output_folder"]
 
 
 def header(ctx: Mapping, comment: str = "") -> str:
@@ -24,6 +25,9 @@ def header(ctx: Mapping, comment: str = "") -> str:
 
 def render_all(ir: ModelIR, controller: Mapping | None = None) -> dict[str, str]:
     """Render every target for a model: ``{relative path: text}``, nothing written.
+
+    The folder's manifest (:mod:`flexrail.manifest`: each file's sha256 and the content
+    hash) is one of the files; :func:`write` writes it last.
 
     ``controller`` is the JSON-safe context of a discrete LQG controller designed for this
     model (:func:`flexrail.runtime.controller.controller_context`; the CLI designs it).
@@ -44,46 +48,9 @@ def render_all(ir: ModelIR, controller: Mapping | None = None) -> dict[str, str]
     files.update(c.render(ctx, controller))
     if controller is not None:
         files.update(c_controller.render(controller))
+    from flexrail import manifest
+    files[manifest.NAME] = manifest.render(files, header(ctx), ctx["version"],
+                                           ctx["content_hash"])
     return dict(sorted(files.items()))
 
 
-def write(files: Mapping[str, str | bytes], out_dir: str | Path) -> list[Path]:
-    """Write rendered files (text, or bytes such as PNG) under ``out_dir``: all or none.
-
-    The new folder is staged beside ``out_dir`` (a copy of what it holds, with the rendered
-    files written over it), then swapped in with two renames; if the second fails the old
-    folder is put back.  A failure at any point leaves ``out_dir`` as it was.
-    """
-    out = Path(out_dir)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}-new-", dir=out.parent))
-    backup = stage.with_name(stage.name.replace("-new-", "-old-"))
-    try:
-        if out.exists():
-            shutil.copytree(out, stage, dirs_exist_ok=True)
-            shutil.copystat(out, stage)
-        else:   # mkdtemp makes it private (0700); a new folder gets the usual mode
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(stage, 0o777 & ~umask)
-        for rel, text in files.items():
-            path = stage / rel
-            path.parent.mkdir(parents=True, exist_ok=True)
-            if isinstance(text, bytes):
-                with open(path, "wb") as fh:
-                    fh.write(text)
-            else:
-                with open(path, "w", encoding="utf-8", newline="\n") as fh:
-                    fh.write(text)
-        if out.exists():
-            os.rename(out, backup)
-        try:
-            os.rename(stage, out)
-        except BaseException:
-            if backup.exists():
-                os.rename(backup, out)
-            raise
-        return [out / rel for rel in files]
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
-        shutil.rmtree(backup, ignore_errors=True)

@@ -193,18 +193,14 @@ def _parameter(p: Mapping) -> dict[str, Any]:
     name = p["name"]
     if not re.fullmatch(r"[A-Za-z_]\w*", name):
         raise FlexrailError(f"parameter '{name}' is not a C identifier")
-    low, high = float(p["low"]), p["high"]
-    # the same wording as flexrail.params.ParamSpec.allowed
-    if high is None:
-        allowed = f"must be a finite number > {low:g} ({p['unit']})"
-        test = f"isfinite(p->{name}) && p->{name} > {_literal(low)}"
-    else:
-        allowed = f"must be a finite number in ({low:g}, {float(high):g}] ({p['unit']})"
-        test = (f"isfinite(p->{name}) && p->{name} > {_literal(low)} "
-                f"&& p->{name} <= {_literal(float(high))}")
+    low, high = float(p["low"]), float(p["high"])
+    # the same rule and wording as flexrail.params.ParamSpec (admits, allowed)
+    allowed = f"must be a finite number in [{low:g}, {high:g}] ({p['unit']})"
+    test = (f"isfinite(p->{name}) && p->{name} >= {_literal(low)} "
+            f"&& p->{name} <= {_literal(high)}")
     return {
         "name": name, "unit": p["unit"], "description": p["description"],
-        "comment": c_comment(f"{p['unit']}: {p['description']}"),
+        "comment": c_comment(f"{p['unit']}: {p['description']}, in [{low:g}, {high:g}]"),
         "value": _literal(float(p["value"])), "test": test, "group": p["group"],
         "macro": f"FLEXRAIL_E_{name.upper()}",
         "message": f"parameter '{name}' ({p['description']}) {allowed}",

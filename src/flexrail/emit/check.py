@@ -10,9 +10,13 @@ must agree within ``CONTROLLER_RTOL`` of the largest magnitude in its table.
 from __future__ import annotations
 
 import difflib
+import json
+import os
 import re
 from pathlib import Path
 from typing import Mapping
+
+from flexrail import manifest
 
 NUMERIC_FILES = ("c/flexrail_lqg.c", "c/flexrail_lqg.h")
 CONTROLLER_RTOL = 1e-6
@@ -48,19 +52,72 @@ def numerically_equal(old: str, new: str, rtol: float = CONTROLLER_RTOL) -> bool
     return True
 
 
+def _read_text(path: Path) -> str | None:
+    """The file's text; None when it is missing; undecodable bytes shown as such."""
+    try:
+        return path.read_bytes().decode("utf-8", errors="replace")
+    except FileNotFoundError:
+        return None
+    except IsADirectoryError:
+        return "<a folder>\n"
+
+
 def differences(files: Mapping[str, str], out: str | Path) -> list[str]:
-    """Unified-diff lines for every file under ``out`` that is missing or differs."""
+    """Lines describing how ``out`` differs from ``files``: missing, changed and extra files.
+
+    A changed file comes with its unified diff.  The manifest must list exactly the files
+    on disk (so for the controller's two numeric files, the hash of the file on disk when
+    it agrees numerically).  Extra files are those that the folder's manifest lists and
+    the generator no longer makes, and temporary files a killed run left; files that
+    flexrail did not make are none of its business.
+    """
     out = Path(out)
     diffs: list[str] = []
+    effective = dict(files)
     for rel, text in files.items():
-        path = out / rel
-        old = path.read_text(encoding="utf-8") if path.exists() else ""
-        if old == text or (rel in NUMERIC_FILES and path.exists()
-                           and numerically_equal(old, text)):
+        if rel == manifest.NAME:
             continue
-        if not path.exists():
+        path = out / rel
+        old = _read_text(path)
+        if old is None:
             diffs.append(f"missing: {path}\n")
+            continue
+        if old == text:
+            continue
+        if rel in NUMERIC_FILES and numerically_equal(old, text):
+            effective[rel] = old
+            continue
+        diffs.append(f"changed: {path}\n")
         diffs.extend(difflib.unified_diff(
             old.splitlines(keepends=True), text.splitlines(keepends=True),
             fromfile=f"{path} (on disk)", tofile=f"{path} (generated now)", n=2))
+    on_disk = None
+    if manifest.NAME in files:
+        path = out / manifest.NAME
+        new_doc = json.loads(files[manifest.NAME])
+        want = manifest.render({k: v for k, v in effective.items() if k != manifest.NAME},
+                               new_doc["_generated"], new_doc["generator"]["version"],
+                               new_doc["generator"]["content_hash"])
+        old = _read_text(path)
+        if old is None:
+            diffs.append(f"missing: {path}\n")
+        else:
+            try:
+                on_disk = manifest.parse(old, str(path))
+            except Exception:  # noqa: BLE001 - any malformed manifest is just "changed"
+                on_disk = None
+            if old != want:
+                diffs.append(f"changed: {path}\n")
+                diffs.extend(difflib.unified_diff(
+                    old.splitlines(keepends=True), want.splitlines(keepends=True),
+                    fromfile=f"{path} (on disk)", tofile=f"{path} (generated now)", n=2))
+    extra = sorted(rel for rel in (on_disk.files if on_disk else ()) if rel not in files
+                   and ((out / rel).exists() or (out / rel).is_symlink()))
+    diffs.extend(f"extra: {out / rel} (made by an earlier generation)\n" for rel in extra)
+    folders = sorted({(out / rel).parent for rel in files})
+    for folder in folders:
+        if folder.is_dir():
+            diffs.extend(f"extra: {folder / name} (a temporary file of a killed run)\n"
+                         for name in sorted(os.listdir(folder))
+                         if name.startswith(manifest.TEMP_PREFIX))
     return diffs

@@ -9,9 +9,11 @@ Two sources, never SymPy:
   needs no regeneration.  Only the structure (modes, Padé order, sensors) is fixed by
   the generated code; changing it needs ``flexrail generate``.
 
-A folder is checked before use: ``model.json`` must have the format ``flexrail-model/1``,
-the module must carry the same content hash, and the module evaluated at the parameters
-recorded in ``model.json`` must reproduce its matrices (else the folder is stale).
+A folder is checked before use: every file must match the folder's manifest
+(``flexrail-manifest.json``, :mod:`flexrail.manifest`: the sha256 of every generated
+file), ``model.json`` must have the format ``flexrail-model/1`` and the module the same
+content hash, and the module evaluated at the parameters recorded in ``model.json`` must
+reproduce its matrices.  Matrices evaluated at new parameters are checked finite.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
 
+from flexrail import manifest
 from flexrail.errors import ModelError, ParameterError
 from flexrail.params import Parameters
 
@@ -124,36 +127,82 @@ def _import_module(path: Path, name: str) -> ModuleType:
 
 
 def load_model(model_dir: str | Path | None = None) -> GeneratedModel:
-    """Load and check a model folder; ``None`` is the default model shipped with flexrail."""
+    """Load and check a model folder; ``None`` is the default model shipped with flexrail.
+
+    Every file the folder's manifest lists must match its sha256 (:func:`
+    flexrail.manifest.verify`) before anything is read or imported, so an interrupted
+    generation, an edited file or a mix of two generations is refused in one line naming
+    the file.
+    """
     if model_dir is None:
+        folder = resources.files("flexrail.generated")
+        source = "the built-in default model"
+        listed = manifest.verify(folder, source)
         from flexrail.generated import flexrail_model
-        text = resources.files("flexrail.generated").joinpath("model.json").read_text()
-        source, module = "the built-in default model", flexrail_model
+        module = flexrail_model
+        text = folder.joinpath("model.json").read_text(encoding="utf-8")
     else:
         folder = Path(model_dir)
-        json_path, py_path = folder / "model.json", folder / "flexrail_model.py"
-        for path in (json_path, py_path):
-            if not path.is_file():
-                raise ParameterError("--model", str(model_dir),
-                                     f"must be a folder made by `flexrail generate` "
-                                     f"({path.name} not found)")
-        text = json_path.read_text()
         source = str(folder)
+        if not folder.is_dir():
+            raise ParameterError("--model", source, "must be a folder made by "
+                                 "`flexrail generate` (no such folder)")
+        listed = manifest.verify(folder, source)
+        for name in ("model.json", "flexrail_model.py"):
+            if name not in listed.files:
+                raise ModelError(f"{source}/{manifest.NAME}: lists no {name}; not a model "
+                                 f"folder made by `flexrail generate`")
+        text = (folder / "model.json").read_text(encoding="utf-8")
         try:
-            module = _import_module(py_path, f"flexrail_model_{abs(hash(str(folder)))}")
+            module = _import_module(folder / "flexrail_model.py",
+                                    f"flexrail_model_{listed.content_hash}")
         except Exception as exc:  # noqa: BLE001 - any failure means a broken folder
-            raise ModelError(f"model folder {folder}: flexrail_model.py does not load "
-                             f"({exc})") from None
+            raise ModelError(f"{source}/flexrail_model.py does not load ({exc})") from None
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ModelError(f"{source}: model.json is not valid JSON ({exc})") from None
-    if doc.get("format") != FORMAT:
-        raise ModelError(f"{source}: model.json has format {doc.get('format')!r}, "
-                         f"expected {FORMAT!r}")
+        raise ModelError(f"{source}/model.json is not valid JSON ({exc})") from None
+    _check_document(doc, f"{source}/model.json")
+    if doc["generator"]["content_hash"] != listed.content_hash:
+        raise ModelError(f"{source}/model.json has content hash "
+                         f"{doc['generator']['content_hash']}, its manifest "
+                         f"{listed.content_hash}")
     model = GeneratedModel(source, doc, module)
     _check_fresh(model)
     return model
+
+
+def _check_document(doc: Any, where: str) -> None:
+    """model.json has the shape this loader reads (else one line naming the key)."""
+    def need(obj: Any, key: str, kind: type | tuple[type, ...], path: str) -> Any:
+        value = obj.get(key) if isinstance(obj, dict) else None
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise ModelError(f"{where}: {path or 'the document'} must hold {key!r} "
+                             f"({kind.__name__ if isinstance(kind, type) else 'a value'})")
+        return value
+
+    if not isinstance(doc, dict):
+        raise ModelError(f"{where}: must be a JSON object, not {type(doc).__name__}")
+    if doc.get("format") != FORMAT:
+        raise ModelError(f"{where}: format {doc.get('format')!r}, expected {FORMAT!r}")
+    need(need(doc, "generator", dict, ""), "content_hash", str, "generator")
+    structure = need(doc, "structure", dict, "")
+    for key in ("n_modes", "pade_order"):
+        need(structure, key, int, "structure")
+    parameters = need(doc, "parameters", dict, "")
+    for name in parameters:
+        value = need(parameters, name, dict, "parameters")
+        need(value, "value", (int, float), f"parameters.{name}")
+    for key in ("states",):
+        need(doc, key, list, "")
+    need(need(doc, "inputs", dict, ""), "B3", list, "inputs")
+    outputs = need(doc, "outputs", dict, "")
+    for key in ("C1", "C2"):
+        need(outputs, key, list, "outputs")
+    matrices = need(doc, "matrices", dict, "")
+    for key in matrices:
+        need(matrices, key, list, "matrices")
+    need(need(doc, "combined", dict, ""), "states", list, "combined")
 
 
 def _check_fresh(model: GeneratedModel) -> None:
@@ -167,11 +216,41 @@ def _check_fresh(model: GeneratedModel) -> None:
     values = model.parameter_values
     got = model.module.state_space(values)
     for key, rows in model.document["matrices"].items():
-        want = np.asarray(rows, dtype=float)
-        scale = max(np.abs(want).max(), 1e-300)
-        if got[key].shape != want.shape or np.abs(got[key] - want).max() > 1e-9 * scale:
+        try:
+            want = np.asarray(rows, dtype=float)
+        except (TypeError, ValueError):
+            raise ModelError(f"{model.source}/model.json: matrix {key} is not a matrix of "
+                             f"numbers") from None
+        scale = max(np.abs(want).max(initial=0.0), 1e-300)
+        if key not in got or got[key].shape != want.shape \
+                or np.abs(got[key] - want).max(initial=0.0) > 1e-9 * scale:
             raise ModelError(f"{model.source} is stale: matrix {key} in model.json does not "
                              f"match its parameters (content hash {doc_hash}); {hint}")
+
+
+def _finite(mats: dict[str, Any], what: str, model: GeneratedModel,
+            values: Mapping[str, float], evaluate) -> None:
+    """Every evaluated matrix is finite; if not, name the parameters that cause it."""
+    bad = [k for k, m in mats.items() if not np.all(np.isfinite(m))]
+    if not bad:
+        return
+    # which parameters, set back to the model's recorded values, make it finite again
+    recorded = model.parameter_values
+    culprits = []
+    for name in values:
+        if name in recorded and values[name] != recorded[name]:
+            trial = evaluate(dict(values, **{name: recorded[name]}))
+            if all(np.all(np.isfinite(np.asarray(trial[k], dtype=float))) for k in bad):
+                culprits.append(name)
+    if not culprits:
+        raise ModelError(f"the {what} matrix {bad[0]} of {model.source} is not finite at "
+                         "these parameters: " + ", ".join(f"{k} = {v!r}"
+                                                          for k, v in values.items()))
+    name = culprits[0]
+    others = f" (with {', '.join(culprits[1:])})" if culprits[1:] else ""
+    raise ParameterError(name, values[name], f"the {what} matrix {bad[0]} is not finite "
+                         f"with this value{others}; {model.source} is finite with {name} = "
+                         f"{recorded[name]!r}")
 
 
 def systems(model: GeneratedModel, params: Parameters) -> VehicleSystems:
@@ -184,7 +263,9 @@ def systems(model: GeneratedModel, params: Parameters) -> VehicleSystems:
                                  f"--out DIR` and pass --model DIR")
     values = params.symbol_values()
     veh = model.module.state_space(values)
+    _finite(veh, "vehicle", model, values, model.module.state_space)
     comb = model.module.complete_system(values)
+    _finite(comb, "complete-system", model, values, model.module.complete_system)
     W = float(comb.pop("W"))
     doc = model.document
     performance = tuple(doc["outputs"]["C2"])
