@@ -338,17 +338,15 @@ def test_derivatives_allow_in_place_output_and_null_u(cmodel):
 
 
 # ---------------------------------------------------------------- parameter checks
-def _bad_values(spec_low: float, spec_high):
-    bad = [math.nan, math.inf, -math.inf, spec_low, spec_low - 1.0]
-    if spec_high is not None:
-        bad.append(math.nextafter(spec_high, math.inf))
-    return bad
+def _bad_values(spec_low: float, spec_high: float):
+    return [math.nan, math.inf, -math.inf, -0.0, 0.0, -spec_low,
+            math.nextafter(spec_low, -math.inf), math.nextafter(spec_high, math.inf)]
 
 
 def test_params_check_names_each_bad_field_with_its_own_code(cmodel):
     """DESIGN.md "Errors": NaN, non-positive mass/stiffness/length, speed <= 0, ..."""
     from flexrail.errors import ParameterError
-    from flexrail.params import _check_vehicle
+    from flexrail.params import _check_vehicle, check_symbol_values
 
     m = cmodel()
     specs = {p["name"]: p for p in _context_parameters()}
@@ -368,8 +366,15 @@ def test_params_check_names_each_bad_field_with_its_own_code(cmodel):
                     _check_vehicle({k: values[k] for k in defaults if specs[k]["group"] ==
                                     "vehicle"})
                 assert err.value.name == name
-        if specs[name]["high"] is not None:       # the upper bound is inclusive
-            assert m.check(dict(defaults, **{name: specs[name]["high"]})) == 0
+        for bound in ("low", "high"):       # both bounds are inclusive
+            values = dict(defaults, **{name: specs[name][bound]})
+            try:
+                check_symbol_values(values)
+                python_ok = True
+            except ParameterError as exc:    # a bound of L, Lb, Lw may break the geometry
+                python_ok = False
+                assert exc.name in ("Lb", "Lw"), (name, bound, exc)
+            assert (m.check(values) == 0) == python_ok, (name, bound)
     vehicle = {k: v for k, v in defaults.items() if specs[k]["group"] == "vehicle"}
     for field, values, code in (
             ("Lb", dict(defaults, Lb=defaults["L"] / 2), "FLEXRAIL_E_LB_GEOMETRY"),

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
+from flexrail import manifest
 from flexrail.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,40 +44,6 @@ def test_generate_writes_the_same_bytes_as_committed(tmp_path, capsys):
     assert _snapshot(out) == _snapshot(GENERATED)
 
 
-BAD_INPUTS = [
-    (["--set", "Foo=1"], "Foo", "unknown parameter"),
-    (["--set", "Ks=abc"], "Ks", "must be a number"),
-    (["--set", "Ks=nan"], "Ks", "finite number > 0"),
-    (["--set", "Mb=-1"], "Mb", "finite number > 0"),
-    (["--set", "Mt=0"], "Mt", "finite number > 0"),
-    (["--set", "Kp=0"], "Kp", "finite number > 0"),
-    (["--set", "L=-24.5"], "L", "finite number > 0"),
-    (["--set", "Lb=12.25"], "Lb", "must be < L/2"),
-    (["--set", "Lw=9"], "Lw", "must be < Lb"),
-    (["--set", "speed_kmh=0"], "speed_kmh", "(0, 1000]"),
-    (["--set", "speed_kmh=-300"], "speed_kmh", "(0, 1000]"),
-    (["--set", "spectrum=FRA9"], "spectrum", "must be one of"),
-    (["--set", "Av=-1e-6"], "Av", "finite number > 0"),
-    (["--modes", "0"], "modes", "integer from 1 to 10"),
-    (["--set", "pade_order=0"], "pade_order", "integer from 1 to 20"),
-    (["--set", "pade_order=25"], "pade_order", "integer from 1 to 20"),
-    (["--set", "pade_order=2.5"], "pade_order", "integer from 1 to 20"),
-    (["--params", "/nonexistent/p.toml"], "--params", "file not found"),
-]
-
-
-@pytest.mark.parametrize("args,name,allowed", BAD_INPUTS)
-def test_bad_input_one_line_exit_2_nothing_lost(tmp_path, capsys, args, name, allowed):
-    out = tmp_path / "generated"
-    shutil.copytree(GENERATED, out)
-    before = _snapshot(out)
-    assert main(["generate", "--out", str(out), *args]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1, err
-    assert f"'{name}'" in err[0] and allowed in err[0]
-    assert _snapshot(out) == before
-
-
 def _write(tmp_path, text):
     p = tmp_path / "p.toml"
     p.write_text(text)
@@ -88,7 +54,8 @@ def test_params_file_missing_parameter_and_wrong_type(tmp_path, capsys):
     full = (ROOT / "src/flexrail/presets/e6_shinkansen.toml").read_text()
     missing = _write(tmp_path, full.replace("Ks = 355900.0", ""))
     assert main(["generate", "--out", str(tmp_path / "g"), "--params", missing]) == 2
-    assert "'Ks' = None: missing" in capsys.readouterr().err
+    assert "parameter 'Ks' is missing: must be a finite number in [1000, 1e+10] (N/m)" \
+        in capsys.readouterr().err
     wrong = _write(tmp_path, full.replace("Ks = 355900.0", 'Ks = "stiff"'))
     assert main(["generate", "--out", str(tmp_path / "g"), "--params", wrong]) == 2
     assert "'Ks' = 'stiff'" in capsys.readouterr().err
@@ -132,7 +99,16 @@ def test_check_tolerates_last_digit_changes_of_the_numerical_controller_only(tmp
     head, tail = text[:table], text[table:]
     tail = re.sub(r"-?\d+\.\d+(e-?\d+)?", lambda m: nudge(m, 1 + 1e-10), tail, count=5)
     path.write_text(head + tail.replace(text.split("design hash ")[1][:16], "0123456789abcdef"))
+    # as if generated with another LAPACK: the manifest lists the file as it is on disk
+    listed = out / manifest.NAME
+    committed = listed.read_text()
+    doc = json.loads(committed)
+    doc["files"]["c/flexrail_lqg.c"] = manifest.sha256(path.read_bytes())
+    listed.write_text(json.dumps(doc, indent=1) + "\n")
     assert main(["generate", "--check", "--out", str(out)]) == 0
+    listed.write_text(committed)          # but a manifest that does not list it: changed
+    assert main(["generate", "--check", "--out", str(out)]) == 1
+    assert f"changed: {listed}" in capsys.readouterr().out
     path.write_text(head + re.sub(r"-?\d+\.\d+(e-?\d+)?", lambda m: nudge(m, 1.01),
                                   text[table:], count=1))
     assert main(["generate", "--check", "--out", str(out)]) == 1

@@ -81,11 +81,13 @@ def test_parameter_change_needs_no_regeneration():
 
 
 BAD_RUN_INPUTS = [
-    (["--set", "lqg.Q.az_center=-1"], "lqg.Q.az_center", ">= 0"),
-    (["--set", "lqg.R1=0"], "lqg.R[0]", "> 0"),
+    (["--set", "lqg.Q.az_center=-1"], "lqg.Q.az_center", "in [0, 1e+12]"),
+    (["--set", "lqg.R1=0"], "lqg.R1", "in [1e-16, 1] (N^-2)"),
+    (["--set", "lqg.R2=1e300"], "lqg.R2", "in [1e-16, 1] (N^-2)"),
     (["--set", "lqg.sensors=az_front,speedometer"], "lqg.sensors", "unknown sensor"),
-    (["--set", "lqg.sensor_noise.az_front=0"], "lqg.sensor_noise.az_front", "> 0"),
-    (["--set", "lqg.sensor_noise.az_front=-1e-6"], "lqg.sensor_noise.az_front", "> 0"),
+    (["--set", "lqg.sensor_noise.az_front=0"], "lqg.sensor_noise.az_front", "in [1e-16, 1]"),
+    (["--set", "lqg.sensor_noise.az_front=-1e-6"], "lqg.sensor_noise.az_front",
+     "in [1e-16, 1]"),
     (["--model", "/nonexistent/model"], "--model", "made by `flexrail generate`"),
     (["--set", "modes=2"], "modes", "generated with modes = 1"),
 ]
@@ -113,8 +115,8 @@ def test_stale_model_folder_is_refused(tmp_path, capsys):
     doc["parameters"]["Ks"]["value"] = 400000.0     # edited by hand: matrices no longer match
     (folder / "model.json").write_text(json.dumps(doc))
     assert main(["run", "--no-figures", "--model", str(folder)]) == 2
-    err = capsys.readouterr().err
-    assert "stale" in err and "content hash" in err
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "model.json: does not match flexrail-manifest.json" in err[0]
 
 
 def test_model_folder_from_generate_is_used(tmp_path, capsys):

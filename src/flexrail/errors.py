@@ -13,6 +13,8 @@ class FlexrailError(Exception):
 
 MISSING = object()
 """The ``value`` of a :class:`ParameterError` for a parameter that was not given at all."""
+NO_VALUE = object()
+"""The ``value`` of a :class:`ParameterError` for a name given without ``=VALUE``."""
 
 
 class ParameterError(FlexrailError, ValueError):
@@ -24,6 +26,8 @@ class ParameterError(FlexrailError, ValueError):
         self.allowed = allowed
         if value is MISSING:
             super().__init__(f"parameter '{name}' is missing: {allowed}")
+        elif value is NO_VALUE:
+            super().__init__(f"parameter '{name}' has no value: {allowed}")
         else:
             super().__init__(f"parameter '{name}' = {value!r}: {allowed}")
 

@@ -20,7 +20,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-from flexrail.errors import MISSING, FileError, ParameterError
+from flexrail.errors import MISSING, NO_VALUE, FileError, ParameterError
 
 __all__ = [
     "ParamSpec",
@@ -370,8 +370,9 @@ def parse_sample_time(value: Any, name: str = "dt") -> float:
 def parse_override(text: str) -> tuple[str, Any]:
     """Parse one ``--set NAME=VALUE`` override: a number, or a string for ``spectrum``."""
     if "=" not in text or not text.split("=", 1)[0].strip():
-        raise ParameterError(f"--set {text}", MISSING,
-                             "an override must be written NAME=VALUE, e.g. --set Ks=400000")
+        name = text.split("=", 1)[0].strip() or text
+        raise ParameterError(name, NO_VALUE, f"an override must be written --set "
+                             f"{name if name.isidentifier() else 'NAME'}=VALUE")
     name, raw = (s.strip() for s in text.split("=", 1))
     if name in ("spectrum",) or name.startswith("lqg.sensors"):
         if name == "lqg.sensors":

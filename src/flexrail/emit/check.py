@@ -63,16 +63,17 @@ def _read_text(path: Path) -> str | None:
 
 
 def differences(files: Mapping[str, str], out: str | Path) -> list[str]:
-    """Lines describing how ``out`` differs from ``files``: missing, changed and extra files.
+    """Lines describing how ``out`` differs from ``files``: one per missing, changed and
+    extra file, then the unified diffs of the changed ones.
 
-    A changed file comes with its unified diff.  The manifest must list exactly the files
-    on disk (so for the controller's two numeric files, the hash of the file on disk when
-    it agrees numerically).  Extra files are those that the folder's manifest lists and
+    The manifest must list exactly the files on disk (so for the controller's two numeric
+    files, the hash of the file on disk when it agrees numerically).  Extra files are those that the folder's manifest lists and
     the generator no longer makes, and temporary files a killed run left; files that
     flexrail did not make are none of its business.
     """
     out = Path(out)
-    diffs: list[str] = []
+    summary: list[str] = []      # one line per missing, changed or extra file
+    diffs: list[str] = []        # the unified diffs of the changed ones
     effective = dict(files)
     for rel, text in files.items():
         if rel == manifest.NAME:
@@ -80,14 +81,14 @@ def differences(files: Mapping[str, str], out: str | Path) -> list[str]:
         path = out / rel
         old = _read_text(path)
         if old is None:
-            diffs.append(f"missing: {path}\n")
+            summary.append(f"missing: {path}\n")
             continue
         if old == text:
             continue
         if rel in NUMERIC_FILES and numerically_equal(old, text):
             effective[rel] = old
             continue
-        diffs.append(f"changed: {path}\n")
+        summary.append(f"changed: {path}\n")
         diffs.extend(difflib.unified_diff(
             old.splitlines(keepends=True), text.splitlines(keepends=True),
             fromfile=f"{path} (on disk)", tofile=f"{path} (generated now)", n=2))
@@ -100,24 +101,24 @@ def differences(files: Mapping[str, str], out: str | Path) -> list[str]:
                                new_doc["generator"]["content_hash"])
         old = _read_text(path)
         if old is None:
-            diffs.append(f"missing: {path}\n")
+            summary.append(f"missing: {path}\n")
         else:
             try:
                 on_disk = manifest.parse(old, str(path))
             except Exception:  # noqa: BLE001 - any malformed manifest is just "changed"
                 on_disk = None
             if old != want:
-                diffs.append(f"changed: {path}\n")
+                summary.append(f"changed: {path}\n")
                 diffs.extend(difflib.unified_diff(
                     old.splitlines(keepends=True), want.splitlines(keepends=True),
                     fromfile=f"{path} (on disk)", tofile=f"{path} (generated now)", n=2))
     extra = sorted(rel for rel in (on_disk.files if on_disk else ()) if rel not in files
                    and ((out / rel).exists() or (out / rel).is_symlink()))
-    diffs.extend(f"extra: {out / rel} (made by an earlier generation)\n" for rel in extra)
+    summary.extend(f"extra: {out / rel} (made by an earlier generation)\n" for rel in extra)
     folders = sorted({(out / rel).parent for rel in files})
     for folder in folders:
         if folder.is_dir():
-            diffs.extend(f"extra: {folder / name} (a temporary file of a killed run)\n"
+            summary.extend(f"extra: {folder / name} (a temporary file of a killed run)\n"
                          for name in sorted(os.listdir(folder))
                          if name.startswith(manifest.TEMP_PREFIX))
-    return diffs
+    return summary + diffs
