@@ -380,7 +380,7 @@ def test_params_check_names_each_bad_field_with_its_own_code(cmodel):
             ("Lb", dict(defaults, Lb=defaults["L"] / 2), "FLEXRAIL_E_LB_GEOMETRY"),
             ("Lb", dict(defaults, Lb=defaults["L"]), "FLEXRAIL_E_LB_GEOMETRY"),
             ("Lw", dict(defaults, Lw=defaults["Lb"]), "FLEXRAIL_E_LW_GEOMETRY"),
-            ("Lw", dict(defaults, Lw=2 * defaults["Lb"]), "FLEXRAIL_E_LW_GEOMETRY")):
+            ("Lw", dict(defaults, Lb=5.0, Lw=6.0), "FLEXRAIL_E_LW_GEOMETRY")):
         assert m.check(values) == m.codes[code], (field, values[field])
         assert f"'{field}'" in m.strerror(m.codes[code])
         with pytest.raises(ParameterError) as err:
