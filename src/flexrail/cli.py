@@ -246,6 +246,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FlexrailError as exc:
         _error(f"error: {exc}")
         return 2
+    except SystemExit as exc:       # argparse: --help, --version, a usage error
+        return exc.code if isinstance(exc.code, int) else 0 if exc.code is None else 2
     except BrokenPipeError:
         _quiet_stdout()
         return 141          # as a shell reports a process ended by SIGPIPE
