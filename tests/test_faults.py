@@ -1,0 +1,229 @@
+"""Fault injection: kill -9 at seeded random instants, Ctrl-C, a closed pipe.
+
+After every kill the model folder loads or is refused in one line, each file in it is
+the old or the new version, a sibling folder holding a symlink, a hard link and a FIFO
+is untouched, and the next run succeeds and leaves no temporary file (DESIGN.md "Writing
+files").  Most kills land in the writing itself: a child process writes two different
+model outputs (the committed ``generated/`` and a Padé-1 model without controller, so
+stale files are removed too) with each write, replace and unlink slowed by 5 ms; four
+more kill the real ``flexrail generate`` and ``flexrail run`` at random instants.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import random
+import shutil
+import signal
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT, generated
+from flexrail import manifest
+from flexrail.errors import ModelError
+
+GENERATED = ROOT / "generated"
+SEED = 2026
+
+CHILD = r"""
+import json, os, sys, time
+real = {n: getattr(os, n) for n in ("write", "replace", "unlink")}
+def slow(name):
+    def f(*a, **k):
+        time.sleep(0.005)
+        return real[name](*a, **k)
+    return f
+for n in real:
+    setattr(os, n, slow(n))
+from flexrail.emit import write, write_file
+job = json.load(open(sys.argv[1]))
+print("go", flush=True)
+if job["kind"] == "model":
+    write(job["files"], job["out"])
+else:          # what `flexrail run` writes: the figures, then the results file
+    write({k: v.encode("latin-1") for k, v in job["files"].items()}, job["out"])
+    write_file(job["json"], job["doc"])
+"""
+
+
+def folder_files(folder: Path) -> dict[str, str]:
+    return {str(p.relative_to(folder)): p.read_text() for p in sorted(folder.rglob("*"))
+            if p.is_file() and "__pycache__" not in p.parts}
+
+
+def checksums(folder: Path) -> dict[str, tuple]:
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        st = os.lstat(p)
+        data = (os.readlink(p) if stat.S_ISLNK(st.st_mode) else
+                hashlib.sha256(p.read_bytes()).hexdigest() if stat.S_ISREG(st.st_mode) else "")
+        out[p.name] = (stat.S_IFMT(st.st_mode), st.st_ino, st.st_nlink, st.st_size, data)
+    return out
+
+
+@pytest.fixture
+def sibling(tmp_path):
+    d = tmp_path / "sibling"
+    d.mkdir()
+    (d / "data.txt").write_text("precious\n")
+    os.symlink("data.txt", d / "link")
+    os.link(d / "data.txt", d / "hard")
+    os.mkfifo(d / "fifo")
+    (tmp_path / "outside.txt").write_text("outside\n")
+    os.symlink(tmp_path / "outside.txt", d / "abs_link")
+    return d
+
+
+def temporaries(folder: Path) -> list[Path]:
+    return [p for p in folder.rglob(manifest.TEMP_PREFIX + "*")]
+
+
+def loads_or_refused_in_one_line(folder: Path) -> str:
+    from flexrail.runtime.model import load_model
+    try:
+        model = load_model(folder)
+    except ModelError as exc:
+        assert "\n" not in str(exc) and str(folder) in str(exc)
+        return "refused"
+    return model.content_hash
+
+
+def run_child(job: dict, path: Path, kill_after: float | None) -> float:
+    path.write_text(json.dumps(job))
+    env = dict(os.environ, PYTHONHASHSEED="0")
+    proc = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, env=env, text=True)
+    assert proc.stdout.readline() == "go\n"
+    t0 = time.perf_counter()
+    if kill_after is not None:
+        time.sleep(kill_after)
+        proc.send_signal(signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    if kill_after is None:
+        assert proc.returncode == 0, err
+    return time.perf_counter() - t0
+
+
+def test_kill_9_while_writing_a_model_folder(tmp_path, sibling):
+    """16 kills during the writing of alternating outputs, each checked."""
+    old = folder_files(GENERATED)
+    new = generated(1, 1)[2]
+    assert set(old) != set(new)                       # new has no controller: stale files
+    out = tmp_path / "model"
+    versions = {rel: {old.get(rel), new.get(rel)} - {None} for rel in set(old) | set(new)}
+    rng = random.Random(SEED)
+    before = checksums(sibling)
+    run_child({"kind": "model", "files": old, "out": str(out)}, tmp_path / "j.json", None)
+    duration = run_child({"kind": "model", "files": new, "out": str(out)},
+                         tmp_path / "j.json", None)
+    outcomes = []
+    for k in range(16):
+        files = (old, new)[k % 2]
+        run_child({"kind": "model", "files": files, "out": str(out)}, tmp_path / "j.json",
+                  rng.uniform(0.0, 1.1 * duration))
+        now = folder_files(out)
+        for rel, text in now.items():
+            if not rel.startswith(".") and "/." not in rel:
+                assert text in versions[rel], f"kill {k}: {rel} is neither old nor new"
+        for rel in set(old) & set(new):          # in both: never missing, not even briefly
+            assert rel in now, f"kill {k}: {rel} is missing"
+        outcomes.append(loads_or_refused_in_one_line(out))
+        assert checksums(sibling) == before
+    assert "refused" in outcomes and len(set(outcomes)) >= 2, outcomes   # kills hit writing
+    run_child({"kind": "model", "files": new, "out": str(out)}, tmp_path / "j.json", None)
+    assert temporaries(out) == [] and folder_files(out) == new
+    assert loads_or_refused_in_one_line(out) == json.loads(new["model.json"])[
+        "generator"]["content_hash"]
+    assert checksums(sibling) == before
+
+
+def test_kill_9_while_writing_the_results_of_run(tmp_path, sibling):
+    """4 kills while the figures and the results file are written: each old or new."""
+    out, result = tmp_path / "results", tmp_path / "r.json"
+    jobs = [{"kind": "run", "out": str(out), "json": str(result),
+             "files": {f"fig{i}.png": chr(65 + v) * 20000 for i in range(4)},
+             "doc": json.dumps({"v": v})} for v in range(2)]
+    rng = random.Random(SEED + 1)
+    before = checksums(sibling)
+    duration = run_child(jobs[0], tmp_path / "j.json", None)
+    for k in range(4):
+        run_child(jobs[(k + 1) % 2], tmp_path / "j.json", rng.uniform(0.0, 1.1 * duration))
+        for p in out.glob("fig*.png"):
+            assert p.read_text() in ("A" * 20000, "B" * 20000)
+        if result.exists():
+            assert json.loads(result.read_text())["v"] in (0, 1)
+        assert checksums(sibling) == before
+    run_child(jobs[1], tmp_path / "j.json", None)
+    assert temporaries(out) == [] and not list(tmp_path.glob(manifest.TEMP_PREFIX + "*"))
+    assert json.loads(result.read_text()) == {"v": 1}
+
+
+def flexrail(*args: str) -> list[str]:
+    return [sys.executable, "-m", "flexrail", *args]
+
+
+def test_kill_9_of_the_real_commands_at_random_instants(tmp_path, sibling):
+    """flexrail generate over another model, and flexrail run, killed twice each at
+    random instants of their life; then each runs to the end."""
+    out = tmp_path / "model"
+    old, new = generated(1, 1)[2], folder_files(GENERATED)
+    run_child({"kind": "model", "files": old, "out": str(out)}, tmp_path / "j.json", None)
+    versions = {rel: {old.get(rel), new.get(rel)} - {None} for rel in set(old) | set(new)}
+    before = checksums(sibling)
+    rng = random.Random(SEED + 2)
+    generate = flexrail("generate", "--out", str(out))
+    run = flexrail("run", "--model", str(out), "--out", str(tmp_path / "res"),
+                   "--json", str(tmp_path / "r.json"), "--truth-order", "0")
+    for args, life in ((generate, 4.5), (run, 5.0)):
+        for _ in range(2):
+            proc = subprocess.Popen(args, cwd=tmp_path, stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.DEVNULL)
+            time.sleep(rng.uniform(0.3, life))
+            proc.kill()
+            proc.wait(timeout=60)
+            for rel, text in folder_files(out).items():
+                assert text in versions[rel], f"{rel} is neither old nor new"
+            loads_or_refused_in_one_line(out)
+            if (tmp_path / "r.json").exists():
+                assert json.loads((tmp_path / "r.json").read_text())["format"]
+            assert checksums(sibling) == before
+        done = subprocess.run(args, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        assert temporaries(tmp_path) == []
+        assert folder_files(out) == new and loads_or_refused_in_one_line(out) != "refused"
+    assert json.loads((tmp_path / "r.json").read_text())["format"] == "flexrail-results/1"
+    assert checksums(sibling) == before
+
+
+def test_ctrl_c_is_one_line_and_exit_130_and_the_folder_is_untouched(tmp_path):
+    out = tmp_path / "model"
+    shutil.copytree(GENERATED, out, ignore=shutil.ignore_patterns("__pycache__"))
+    (out / "flexrail_model.py").write_text("# an older model\n")   # so generate would write
+    before = folder_files(out)
+    proc = subprocess.Popen(flexrail("generate", "--out", str(out)),
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    time.sleep(1.5)                                    # deriving (SymPy), nothing written
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert err.strip().splitlines() == ["flexrail: interrupted"]
+    assert folder_files(out) == before
+
+
+def test_a_closed_pipe_ends_quietly(tmp_path):
+    """`flexrail generate | head -1`: the files are written, no BrokenPipe message."""
+    out = tmp_path / "g"
+    proc = subprocess.run(f"'{sys.executable}' -m flexrail generate --out '{out}' 2>err.txt "
+                          f"| head -1", shell=True, cwd=tmp_path, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.stdout.startswith("wrote ")
+    assert (tmp_path / "err.txt").read_text() == ""
+    assert loads_or_refused_in_one_line(out) != "refused"
