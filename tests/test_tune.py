@@ -22,3 +22,23 @@ def test_search_finds_a_design_with_every_margin_positive():
     assert ev.worst > 0.02, ev.margins
     assert set(ev.margins) >= {"az_center_reduction", "pitch_acc_reduction", "u1_rms",
                                "travel_front_increase", "az_rear_reduction"}
+
+
+def test_the_printed_table_is_a_loadable_parameter_file(tmp_path):
+    """What `flexrail tune` prints after its comment line loads back to the same weights."""
+    from dataclasses import replace
+
+    from flexrail.params import load_parameters
+    from flexrail.runtime.tune import Evaluation, format_evaluation
+    base = default_parameters().lqg
+    weights = replace(base, Q=dict(base.Q, az_center=12.345678, travel_rear=3.2e5),
+                      R=(4.5e-9, 7.25e-10))
+    text = format_evaluation(Evaluation(weights, {"u1_rms": 0.1}, {"az_center": 60.0},
+                                        {"u1": 1000.0}))
+    lines = text.splitlines()
+    start = max(i for i, line in enumerate(lines) if line.startswith("#")) + 1
+    (tmp_path / "w.toml").write_text("\n".join(lines[start:]) + "\n")
+    got = load_parameters(tmp_path / "w.toml").lqg
+    assert got.R == (4.5e-9, 7.25e-10)
+    assert got.Q["az_center"] == 12.3457 and got.Q["travel_rear"] == 3.2e5
+    assert got.Q["pitch_acc"] == base.Q["pitch_acc"]

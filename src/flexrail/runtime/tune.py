@@ -121,8 +121,16 @@ def format_evaluation(ev: Evaluation) -> str:
     lines += ["improvement over passive (exact RMS):"]
     lines += [f"  {k:<24}{v:+.1f} %" for k, v in ev.improvement.items()]
     lines += [f"  {u:<24}{v:.0f} N RMS" for u, v in ev.actuator_rms.items()]
-    w = ev.weights
-    lines += ["", "[lqg] weights for a parameter file:", "[lqg.Q]"]
-    lines += [f"{k} = {v:.4g}" for k, v in w.Q.items()]
-    lines += ["[lqg]", f"R = [{w.R[0]:.4g}, {w.R[1]:.4g}]"]
+    lines += ["", "# A parameter file with these weights over the built-in preset: save the",
+              "# lines from here on as FILE.toml and pass --params FILE.toml (add the speed",
+              "# or track you tuned for under [operation] and [track])."]
+    lines += parameter_file(ev.weights).splitlines()
     return "\n".join(lines)
+
+
+def parameter_file(weights: LQGSettings) -> str:
+    """TOML that :func:`flexrail.params.load_parameters` reads back to these weights."""
+    lines = ['base = "e6_shinkansen"', "", "[lqg]",
+             f"R = [{weights.R[0]:.6g}, {weights.R[1]:.6g}]", "", "[lqg.Q]"]
+    lines += [f"{k} = {v:.6g}" for k, v in weights.Q.items()]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,212 @@
+"""README.md followed literally: its shell blocks run, its C compiles, its TOML loads, the
+paths it names exist, and the figures it quotes beside a command are that command's.
+
+Every fenced ``sh`` block runs in a temporary folder holding a copy of ``generated/`` (the
+installed ``flexrail`` on PATH), except those the README marks slow (``readme-test: slow``
+in the comment line above the block): their ``flexrail`` commands are parsed by flexrail's
+own command-line parser and the files they name must exist.  ``console`` blocks are
+commands with their exact output.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from cbuild import GCC
+from conftest import ROOT
+
+README = (ROOT / "README.md").read_text()
+FENCE = re.compile(r"^( *)```(\w*)\n(.*?)^\1```", re.S | re.M)
+BASES = [ROOT, ROOT / "src" / "flexrail", ROOT / "src" / "flexrail" / "derive",
+         ROOT / "src" / "flexrail" / "emit", ROOT / "generated", ROOT / "generated" / "c"]
+
+
+def blocks(kind: str) -> list[tuple[str, bool]]:
+    """(text, slow) of every fenced block of ``kind``."""
+    out = []
+    for m in FENCE.finditer(README):
+        if m.group(2) == kind:
+            before = README[:m.start()].rstrip("\n").rsplit("\n", 1)[-1]
+            text = textwrap.dedent(m.group(3)) if m.group(1) else m.group(3)
+            out.append((text, "readme-test: slow" in before))
+    return out
+
+
+def row(output: str, name: str) -> str:
+    """The first line of ``output`` that starts with ``name``."""
+    for line in output.splitlines():
+        if line.split() and line.split()[0] == name:
+            return line
+    raise AssertionError(f"no line {name!r} in the output")
+
+
+def percent(text: str) -> float:
+    return float(text.replace("−", "-").replace(" %", "").replace("%", ""))
+
+
+@pytest.fixture(scope="module")
+def copy(tmp_path_factory) -> Path:
+    """A temporary folder that holds what the README's commands expect: generated/."""
+    folder = tmp_path_factory.mktemp("readme")
+    shutil.copytree(ROOT / "generated", folder / "generated",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    return folder
+
+
+def sh(command: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = dict(os.environ, MPLBACKEND="Agg",
+               PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    return subprocess.run(["bash", "-euo", "pipefail", "-c", command], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def default_run() -> str:
+    """What the README's first command prints (without writing the figures)."""
+    first = FENCE.search(README).group(3).splitlines()[0]
+    command = first.split("&&", 1)[1].strip()
+    assert command == "flexrail run"
+    out = sh(command + " --no-figures", ROOT)
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+@pytest.fixture(scope="module")
+def ran(copy) -> dict[str, str]:
+    """Each runnable shell block, run in order in the copy: {block text: stdout}."""
+    if not GCC or not shutil.which("cmake") or not shutil.which("make"):
+        pytest.fail("the README's build lines need gcc, make and cmake")
+    out = {}
+    for text, slow in blocks("sh"):
+        if slow:
+            continue
+        proc = sh(text, copy)
+        assert proc.returncode == 0, f"README block failed:\n{text}\n{proc.stderr[-3000:]}"
+        out[text] = proc.stdout
+    return out
+
+
+def test_the_first_block_is_install_and_run_then_install_tests_and_pytest():
+    first = FENCE.search(README)
+    assert README.startswith("```\n") and first.group(2) == ""
+    assert first.group(3).splitlines() == ['pip install . && flexrail run',
+                                           'pip install ".[test]" && pytest']
+
+
+def test_every_runnable_shell_block_succeeds_and_builds(ran, copy):
+    assert len(ran) >= 3
+    assert (copy / "generated" / "c" / "example").is_file()
+    assert (copy / "cmake-build" / "example").is_file()
+    assert (copy / "mymodel" / "flexrail-manifest.json").is_file()
+    example = next(out for text, out in ran.items() if "generated/c/example" in text)
+    assert "az_center" in example
+
+
+def test_the_c_snippet_compiles_against_the_generated_library_and_runs(ran, copy):
+    [(code, _)] = blocks("c")
+    command = re.match(r"/\* (cc .*?) \*/", code).group(1)
+    (copy / "my_sim.c").write_text(code)
+    build = sh(command.replace("cc ", f"{GCC} -Wall -Wextra -Werror -pedantic ", 1), copy)
+    assert build.returncode == 0, build.stderr
+    run = sh("./a.out", copy)
+    assert run.returncode == 0, run.stderr
+    assert re.fullmatch(r"xdot\[0\] = \S+\n", run.stdout)
+
+
+def test_the_toml_example_loads(tmp_path):
+    from flexrail.params import load_parameters
+    [(text, _)] = blocks("toml")
+    (tmp_path / "p.toml").write_text(text)
+    p = load_parameters(tmp_path / "p.toml")
+    assert p.vehicle["Ks"] == 400000.0 and p.speed_kmh == pytest.approx(250.0)
+
+
+def test_the_console_examples_print_exactly_what_is_shown(copy):
+    [(text, _)] = blocks("console")
+    lines = text.splitlines()
+    commands = [i for i, line in enumerate(lines) if line.startswith("$ ")]
+    assert len(commands) >= 2
+    for i, j in zip(commands, commands[1:] + [len(lines)]):
+        proc = sh(lines[i][2:], copy)
+        assert (proc.stdout + proc.stderr).splitlines() == lines[i + 1:j]
+        assert proc.returncode == 2
+
+
+def test_slow_blocks_parse_and_name_existing_files():
+    from flexrail.cli import _parser
+    slow = [text for text, is_slow in blocks("sh") if is_slow]
+    assert slow
+    for text in slow:
+        for line in text.splitlines():
+            for part in line.split("#")[0].split(";"):
+                words = shlex.split(part)
+                if not words:
+                    continue
+                if words[0] == "flexrail":
+                    _parser().parse_args(words[1:])        # SystemExit on a wrong option
+                elif words[0] == "python":
+                    assert (ROOT / words[1]).is_file(), words[1]
+                else:
+                    assert words[0] in ("pip", "pytest"), words
+
+
+def test_the_default_figures_quoted_are_those_of_flexrail_run(default_run):
+    design, truth = default_run.split("The same controller on a plant", 1)
+    table = dict(re.findall(r"^\| (.+?) \| (.+?) \| .+? \|$", README, re.M))
+    imp = {n: row(design, n).split("|")[0].split()[-1] for n in
+           ("az_center", "pitch_acc", "travel_front", "travel_rear", "az_front", "az_rear")}
+    assert table["`az_center` RMS reduction ≥ 60 %"] == f"{imp['az_center'][:-1]} %"
+    assert table["`pitch_acc` RMS reduction ≥ 50 %"] == f"{imp['pitch_acc'][:-1]} %"
+    assert table["each suspension travel ≤ 10 % above passive"] == (
+        f"+{-percent(imp['travel_front']):.1f} % front, +{-percent(imp['travel_rear']):.1f} % rear")
+    assert table["accelerations above the bogies no worse than passive"] == (
+        f"−{percent(imp['az_front']):.1f} %, −{percent(imp['az_rear']):.1f} %")
+    u1, u2 = (float(row(design, u).split()[1]) for u in ("u1", "u2"))
+    assert table["actuator RMS within Table IV (7.9 kN, 19.1 kN)"] == (
+        f"{u1 / 1000:.1f} kN, {u2 / 1000:.1f} kN")
+    m = re.search(r"`az_center` −([\d.]+) %, `pitch_acc` −([\d.]+) %, rear travel \+([\d.]+) %, "
+                  r"forces ([\d.]+) / ([\d.]+) kN", README)
+    assert row(truth, "az_center").split()[-1] == f"{m.group(1)}%"
+    assert row(truth, "pitch_acc").split()[-1] == f"{m.group(2)}%"
+    assert row(truth, "travel_rear").split()[-1] == f"-{m.group(3)}%"
+    forces = row(truth, "u1,").split()[-2:]
+    assert [f"{float(f) / 1000:.1f}" for f in forces] == [m.group(4), m.group(5)]
+
+
+def test_the_claim_about_a_smaller_R_is_what_the_run_prints(ran, default_run):
+    [(text, out)] = [(t, o) for t, o in ran.items() if "lqg.R1=1e-9" in t]
+    default = default_run.split("The same controller on a plant", 1)[0]
+    out = out.split("The same controller on a plant", 1)[0]
+    m = re.search(r"from (\d+) N and (\d+) N to (\d+) N and (\d+) N", README)
+    assert [row(default, "u1").split()[1], row(default, "u2").split()[1],
+            row(out, "u1").split()[1], row(out, "u2").split()[1]] == list(m.groups())
+    m = re.search(r"\(([\d.]+) m/s² against the default's ([\d.]+) m/s²\)", README)
+    assert row(out, "az_center").split()[3] == m.group(1)
+    assert row(default, "az_center").split()[3] == m.group(2)
+    m = re.search(r"`az_front` −([\d.]+) %, `az_rear` −([\d.]+) %\)", README)
+    assert row(out, "az_front").split()[4] == f"-{m.group(1)}%"
+    assert row(out, "az_rear").split()[4] == f"-{m.group(2)}%"
+
+
+def test_every_path_the_readme_names_exists():
+    made = {"mymodel", "model12", "m12", "cmake-build", "results", "mine", "controller",
+            "generated/c/example", "flexrail_lqg.h/.c"}     # made by the commands; a pair
+    names = set(re.findall(r"`(\.{0,2}/?[\w./-]+/[\w./-]*|[\w-]+\.(?:py|toml|json|md|c|h))`",
+                           README))
+    checked = 0
+    for name in sorted(names):
+        first = name.strip("./").split("/")[0]
+        if first in made or name in made or "*" in name or re.fullmatch(r"flexrail-\w+/\d+", name):
+            continue
+        assert any((base / name).exists() for base in BASES), name
+        checked += 1
+    assert checked >= 10
