@@ -122,3 +122,39 @@ def test_speed_is_checked_in_km_h_and_the_c_check_in_m_s_at_the_same_bounds(cmod
             assert cmodel.check({"V": p.V}) == 0
         except ParameterError:
             assert not ok
+
+
+def test_a_non_finite_matrix_names_the_parameter_that_causes_it():
+    """The runtime checks evaluated matrices: a module that overflows for a large Ks (as a
+    formula could near a range's edge) is reported as Ks, not as a bare numeric failure."""
+    import types
+
+    import numpy as np
+
+    from flexrail.errors import ModelError
+    from flexrail.runtime.model import GeneratedModel, load_model, systems
+
+    real = load_model()
+
+    def overflowing(fn):
+        def f(values):
+            out = fn(values)
+            if values["Ks"] > 1e9:
+                out["A"] = np.full_like(out["A"], np.inf)
+            return out
+        return f
+
+    module = types.SimpleNamespace(state_space=overflowing(real.module.state_space),
+                                   complete_system=overflowing(real.module.complete_system))
+    model = GeneratedModel(real.source, real.document, module)
+    with pytest.raises(ParameterError) as err:
+        systems(model, load_parameters(overrides=["Ks=2e9", "Mb=30000"]))
+    assert err.value.name == "Ks" and "matrix A is not finite" in str(err.value)
+    assert "Mb" not in str(err.value)
+    broken = types.SimpleNamespace(
+        state_space=lambda v: dict(real.module.state_space(v), C2=np.full((6, 14), np.nan)),
+        complete_system=real.module.complete_system)
+    with pytest.raises(ModelError, match="vehicle matrix C2 .* is not finite"):
+        systems(GeneratedModel(real.source, real.document, broken), load_parameters())
+    real_at_edge = systems(real, load_parameters(overrides=["Ks=1e10", "Mb=100"]))
+    assert all(np.isfinite(m).all() for m in real_at_edge.combined.values())
