@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -231,3 +232,33 @@ def test_an_unreadable_params_file_is_one_line(tmp_path, monkeypatch, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"flexrail: error: --params {p}: Permission denied"]
     assert not (tmp_path / "g").exists()
+
+
+def test_a_full_disk_and_a_read_only_disk_are_one_line_each(tmp_path, monkeypatch, capsys):
+    """OS faults of the writer through the command line: ENOSPC from os.write, EROFS when
+    the temporary file is made; the old files stay, no temporary is left."""
+    import errno
+    import tempfile
+    out = tmp_path / "ctl"
+    out.mkdir()
+    (out / "flexrail_lqg.c").write_text("old\n")
+    monkeypatch.chdir(tmp_path)
+
+    def full(fd, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    def read_only(*a, dir=None, **k):
+        raise OSError(errno.EROFS, os.strerror(errno.EROFS), dir)
+
+    for target, fake, says in ((os, ("write", full), "No space left on device"),
+                               (tempfile, ("mkstemp", read_only), "Read-only file system")):
+        monkeypatch.setattr(target, *fake)
+        status = main(["export-controller", "--out", "ctl"])
+        monkeypatch.undo()
+        monkeypatch.chdir(tmp_path)
+        err = [line for line in capsys.readouterr().err.splitlines()
+               if not line.startswith("...")]
+        assert status == 2 and len(err) == 1
+        assert re.fullmatch(rf"flexrail: error: ctl/flexrail_lqg\.[ch]: {says}", err[0]), err
+        assert sorted(os.listdir(out)) == ["flexrail_lqg.c"]
+        assert (out / "flexrail_lqg.c").read_text() == "old\n"
