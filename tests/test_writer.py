@@ -185,9 +185,11 @@ def test_regeneration_removes_its_own_stale_files_only(tmp_path):
     files[manifest.NAME] = manifest.render(files, "h", "0", "a")
     write(files, out)
     (out / "c" / "mine.c").write_text("user")
-    write(model_files(2, "b"), out)                   # no f2.txt, no c/lqg.c any more
+    (out / "f1.txt").write_text("edited by hand\n")      # not as flexrail wrote it
+    write(model_files(1, "b"), out)           # no f1.txt, f2.txt, c/lqg.c any more
     assert not (out / "f2.txt").exists() and not (out / "c" / "lqg.c").exists()
     assert (out / "c" / "mine.c").read_text() == "user"
+    assert (out / "f1.txt").read_text() == "edited by hand\n"
     manifest.verify(out, str(out))
 
 

@@ -9,11 +9,13 @@ other programs in the same folder stay as they are.
 
 A set of files that includes a manifest (:mod:`flexrail.manifest`) is a model folder:
 its files are written first, then the files that the previous manifest listed and the
-new output no longer has are removed, then the new manifest is written, last.  Until
+new output no longer has are removed (if they are as flexrail wrote them: an edited one
+is left alone), then the new manifest is written, last.  Until
 that last step the folder's files do not match its manifest and loaders refuse it.
 
 Each write first removes the temporary files that a killed flexrail left in the folders
-it writes to (those whose process is gone).  Every OS fault becomes a
+it writes to (those whose process is gone).  Files are not fsync'ed: a killed process
+leaves each file old or new; a power failure is the file system's business.  Every OS fault becomes a
 :class:`flexrail.errors.FileError` naming the path.
 """
 
@@ -180,6 +182,22 @@ def _old_manifest(out: Path) -> manifest.Manifest | None:
         return None      # not a manifest flexrail can read: it lists nothing to remove
 
 
+def _remove_if_unchanged(path: Path, digest: str) -> None:
+    """Remove a file of an earlier generation, unless someone changed it since (then it
+    is theirs now, and it stays)."""
+    try:
+        if not stat.S_ISREG(os.lstat(path).st_mode):
+            return
+        with open(path, "rb") as fh:
+            if manifest.sha256(fh.read()) != digest:
+                return
+        os.unlink(path)
+    except FileNotFoundError:
+        pass
+    except OSError as exc:
+        raise _fault(exc, path) from None
+
+
 def write(files: Mapping[str, str | bytes], out_dir: str | Path) -> list[Path]:
     """Write rendered files (text as UTF-8, or bytes such as PNG) under ``out_dir``.
 
@@ -204,14 +222,7 @@ def write(files: Mapping[str, str | bytes], out_dir: str | Path) -> list[Path]:
                 _make_folder((out / rel).parent)
             _atomic_write(out / rel, _bytes(files[rel]), mode)
     for rel in stale:
-        path = out / rel
-        try:
-            if not stat.S_ISDIR(os.lstat(path).st_mode):
-                os.unlink(path)
-        except FileNotFoundError:
-            pass
-        except OSError as exc:
-            raise _fault(exc, path) from None
+        _remove_if_unchanged(out / rel, old.files[rel])
     if has_manifest:
         _atomic_write(out / manifest.NAME, _bytes(files[manifest.NAME]), mode)
     return [out / rel for rel in files]
