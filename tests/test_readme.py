@@ -210,3 +210,23 @@ def test_every_path_the_readme_names_exists():
         assert any((base / name).exists() for base in BASES), name
         checked += 1
     assert checked >= 10
+
+
+def test_the_cost_of_the_pade_delays_quoted_is_what_track_report_prints():
+    out = sh("flexrail track-report", ROOT)
+    assert out.returncode == 0, out.stderr
+    report = {line.split()[-7]: line.split()[-6:-2] for line in out.stdout.splitlines()
+              if re.match(r"^\s*\*?\s+order \d+ ", line)}
+    table = README.split("| Padé order |", 1)[1].split("\n\n", 1)[0]
+    rows = re.findall(r"^\| \**(\d+)[^|]*\| (.+) \|$", table, re.M)
+    assert [r[0] for r in rows] == ["1", "2", "4", "6", "12"]
+    tail = re.search(r"orders (\d+)-(\d+): at most ([\d.]+) %", out.stdout).groups()
+    assert f"| {tail[0]}–{tail[1]} | within {float(tail[2]):.1f} % on every output |" in table
+    for order, cells in rows[:-1]:
+        quoted = [float(c.strip(" *%").replace("−", "-")) for c in cells.split("|")]
+        assert quoted == [round(float(v), 1) + 0.0 for v in report[order]], order
+    m = re.search(r"order needed for 1 % on every output: (\d+)", out.stdout)
+    assert f"every output is within 1 % from order {m.group(1)} on" in README
+    phase = re.search(r"^ \*    2\s+(\S+)\s+(\S+)\s+(\S+)$", out.stdout, re.M).groups()
+    assert (f"approximant is {abs(float(phase[0])):.1f}° off" in README
+            and f"but {abs(float(phase[1])):.0f}° and {abs(float(phase[2])):.0f}°" in README)
