@@ -241,3 +241,34 @@ def test_interrupt_while_writing_leaves_each_file_old_or_new(tmp_path, monkeypat
         assert (out / rel).read_text() in (old[rel], new[rel])
     assert (out / manifest.NAME).read_text() == old[manifest.NAME]
     assert not list(out.rglob(manifest.TEMP_PREFIX + "*"))
+
+
+def test_check_reports_missing_changed_and_extra_files(tmp_path):
+    """`flexrail generate --check` over a folder with one file deleted, one edited, one
+    left from an earlier generation (listed in its manifest) and a killed run's temporary."""
+    from conftest import generated_with_controller
+    from flexrail.emit.check import differences
+    files = generated_with_controller()[1]
+    out = tmp_path / "gen"
+    write(files, out)
+    assert differences(files, out) == []
+    (out / "derivation.md").unlink()
+    (out / "c" / "Makefile").write_text("all:\n")
+    (out / "c" / "flexrail_old.c").write_text("/* an earlier generation */\n")
+    doc = json.loads((out / manifest.NAME).read_text())
+    doc["files"]["c/flexrail_old.c"] = manifest.sha256("/* an earlier generation */\n")
+    (out / manifest.NAME).write_text(json.dumps(doc, indent=1) + "\n")
+    temp = f"{manifest.TEMP_PREFIX}{2 ** 22 + 12345}-x.c-abc"       # its process is gone
+    (out / "c" / temp).write_text("half")
+    (out / "c" / "user_notes.txt").write_text("not flexrail's")
+    summary = [line for line in differences(files, out)
+               if line.split(":")[0] in ("missing", "changed", "extra")]
+    assert summary == [
+        f"changed: {out / 'c' / 'Makefile'}\n",
+        f"missing: {out / 'derivation.md'}\n",
+        f"changed: {out / manifest.NAME}\n",
+        f"extra: {out / 'c' / 'flexrail_old.c'} (made by an earlier generation)\n",
+        f"extra: {out / 'c' / temp} (a temporary file of a killed run)\n"]
+    write(files, out)                    # regeneration repairs all of it, and keeps the notes
+    assert differences(files, out) == []
+    assert (out / "c" / "user_notes.txt").read_text() == "not flexrail's"

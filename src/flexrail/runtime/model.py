@@ -193,8 +193,7 @@ def _check_document(doc: Any, where: str) -> None:
     for name in parameters:
         value = need(parameters, name, dict, "parameters")
         need(value, "value", (int, float), f"parameters.{name}")
-    for key in ("states",):
-        need(doc, key, list, "")
+    need(doc, "states", list, "")
     need(need(doc, "inputs", dict, ""), "B3", list, "inputs")
     outputs = need(doc, "outputs", dict, "")
     for key in ("C1", "C2"):
