@@ -81,6 +81,17 @@ def sibling(tmp_path):
     return d
 
 
+def old_or_new(rel: str, text: str, versions: dict[str, set[str]]) -> bool:
+    """The file is one of its two versions; the manifest may also be the writer's record
+    that a write is under way (it lists every file of both)."""
+    if text in versions[rel]:
+        return True
+    if rel != manifest.NAME:
+        return False
+    record = manifest.parse(text, rel)
+    return not record.complete and set(record.files) == set(versions) - {manifest.NAME}
+
+
 def temporaries(folder: Path) -> list[Path]:
     return [p for p in folder.rglob(manifest.TEMP_PREFIX + "*")]
 
@@ -131,7 +142,7 @@ def test_kill_9_while_writing_a_model_folder(tmp_path, sibling):
         now = folder_files(out)
         for rel, text in now.items():
             if not rel.startswith(".") and "/." not in rel:
-                assert text in versions[rel], f"kill {k}: {rel} is neither old nor new"
+                assert old_or_new(rel, text, versions), f"kill {k}: {rel} is neither old nor new"
         for rel in set(old) & set(new):          # in both: never missing, not even briefly
             assert rel in now, f"kill {k}: {rel} is missing"
         outcomes.append(loads_or_refused_in_one_line(out))
@@ -189,7 +200,7 @@ def test_kill_9_of_the_real_commands_at_random_instants(tmp_path, sibling):
             proc.kill()
             proc.wait(timeout=60)
             for rel, text in folder_files(out).items():
-                assert text in versions[rel], f"{rel} is neither old nor new"
+                assert old_or_new(rel, text, versions), f"{rel} is neither old nor new"
             loads_or_refused_in_one_line(out)
             if (tmp_path / "r.json").exists():
                 assert json.loads((tmp_path / "r.json").read_text())["format"]

@@ -133,11 +133,10 @@ def test_a_full_disk_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch)
     monkeypatch.undo()
     assert "No space left on device" in str(err.value) and str(out) in str(err.value)
     now = snapshot(out)
-    # the first file is new, the rest (the manifest above all) old: the folder is refused
-    assert now["f0.txt"] != before["f0.txt"]
-    assert {k: v for k, v in now.items() if k != "f0.txt"} == \
-        {k: v for k, v in before.items() if k != "f0.txt"}
-    with pytest.raises(ModelError, match="f0.txt: does not match"):
+    # the record that a write is under way took the manifest's place; every file is old
+    assert {k: v for k, v in now.items() if k != manifest.NAME} == \
+        {k: v for k, v in before.items() if k != manifest.NAME}
+    with pytest.raises(ModelError, match="did not finish"):
         manifest.verify(out, str(out))
     write(model_files(3, "b"), out)                  # the next run completes it
     assert manifest.verify(out, str(out)).content_hash == "hashb"
@@ -162,7 +161,7 @@ def test_a_read_only_folder_is_one_error_naming_it(tmp_path, monkeypatch):
     monkeypatch.setattr(tempfile, "mkstemp", read_only)
     with pytest.raises(FileError) as err:
         write(model_files(1, "b"), out)
-    assert str(err.value) == f"{out / 'f0.txt'}: Read-only file system"
+    assert str(err.value) == f"{out / manifest.NAME}: Read-only file system"
     assert snapshot(out) == before
 
 
@@ -238,8 +237,9 @@ def test_interrupt_while_writing_leaves_each_file_old_or_new(tmp_path, monkeypat
         write(new, out)
     monkeypatch.undo()
     for rel in old:
-        assert (out / rel).read_text() in (old[rel], new[rel])
-    assert (out / manifest.NAME).read_text() == old[manifest.NAME]
+        if rel != manifest.NAME:
+            assert (out / rel).read_text() in (old[rel], new[rel])
+    assert not manifest.parse((out / manifest.NAME).read_text(), "m").complete
     assert not list(out.rglob(manifest.TEMP_PREFIX + "*"))
 
 
@@ -272,3 +272,31 @@ def test_check_reports_missing_changed_and_extra_files(tmp_path):
     write(files, out)                    # regeneration repairs all of it, and keeps the notes
     assert differences(files, out) == []
     assert (out / "c" / "user_notes.txt").read_text() == "not flexrail's"
+
+
+def test_files_of_an_interrupted_generation_are_removed_by_the_next(tmp_path, monkeypatch):
+    """Killed after it wrote a file the folder's manifest never listed: the next run,
+    whose output lacks that file, still removes it (the incomplete record lists it)."""
+    out = tmp_path / "gen"
+    with_extra = {**model_files(1, "a"), "c/lqg.c": "controller\n"}
+    with_extra[manifest.NAME] = manifest.render(with_extra, "h", "0", "a")
+    without = model_files(1, "b")
+    write(without, out)
+    real_replace, calls = os.replace, []
+
+    def killed_before_the_manifest(src, dst):
+        if Path(dst).name == manifest.NAME and calls:
+            raise KeyboardInterrupt
+        calls.append(dst)
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", killed_before_the_manifest)
+    with pytest.raises(KeyboardInterrupt):
+        write(with_extra, out)
+    monkeypatch.undo()
+    assert (out / "c" / "lqg.c").exists()
+    with pytest.raises(ModelError, match="did not finish"):
+        manifest.verify(out, str(out))
+    write(without, out)
+    assert not (out / "c" / "lqg.c").exists()
+    assert manifest.verify(out, str(out)).content_hash == "hashb"

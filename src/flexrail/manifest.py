@@ -10,9 +10,11 @@ A model folder (``generated/``, any ``flexrail generate --out DIR``) holds
 ```
 
 It is rendered with the other files and written last (:func:`flexrail.emit.write`), so a
-folder whose files all match its manifest is complete and of one generation; a run killed
-while writing leaves files that do not match, and :func:`verify` refuses the folder,
-naming the first such file.  The manifest is also how regeneration knows which files are
+folder whose files all match its manifest is complete and of one generation.  Before the
+writer touches a file it puts a record in the manifest's place that says the folder is
+incomplete and lists each file of the old and the new generation with the hashes it may
+have (:func:`render_pending`); a run killed while writing leaves that record, and
+:func:`verify` refuses the folder.  The manifest is also how regeneration knows which files are
 flexrail's own (to remove those no longer made) without touching anything else.
 
 Nothing here writes; this module is shared by the writer (emit) and the loader (runtime).
@@ -60,11 +62,31 @@ def render(files: Mapping[str, str | bytes], header: str, version: str,
     return json.dumps(doc, indent=1) + "\n"
 
 
+def render_pending(files: Mapping[str, str | bytes], old: "Manifest | None", version: str,
+                   content_hash: str) -> str:
+    """The record the writer puts in the manifest's place before it writes anything.
+
+    It lists every file of the earlier generation and of this one with each sha256 the
+    file may have (old or new), and says the folder is incomplete: if the writer is
+    killed, loaders refuse the folder, and the next run knows every file that is
+    flexrail's (so it can remove those its output no longer has).
+    """
+    digests: dict[str, set[str]] = {rel: set(d) for rel, d in (old.files if old else {}).items()}
+    for rel in files:
+        if rel != NAME:
+            digests.setdefault(rel, set()).add(sha256(files[rel]))
+    doc = {"format": FORMAT, "complete": False,
+           "generator": {"version": version, "content_hash": content_hash},
+           "files": {rel: sorted(digests[rel]) for rel in sorted(digests)}}
+    return json.dumps(doc, indent=1) + "\n"
+
+
 @dataclass(frozen=True)
 class Manifest:
     content_hash: str
     version: str
-    files: Mapping[str, str]     # relative path -> sha256 hex
+    files: Mapping[str, tuple[str, ...]]   # relative path -> its sha256 (hex): one, or
+    complete: bool = True                  # those it may have while a write is under way
 
 
 def parse(text: str | bytes, where: str) -> Manifest:
@@ -82,11 +104,19 @@ def parse(text: str | bytes, where: str) -> Manifest:
         raise ModelError(f"{where}: 'generator' must hold 'version' and 'content_hash'")
     if not isinstance(files, dict) or not files:
         raise ModelError(f"{where}: 'files' must be a table of file name = sha256")
+    complete = doc.get("complete", True)
+    if not isinstance(complete, bool):
+        raise ModelError(f"{where}: 'complete' must be true or false")
+    listed = {}
     for rel, digest in files.items():
         check_relative_path(rel, where)
-        if rel == NAME or not isinstance(digest, str) or len(digest) != 64:
+        digests = (digest,) if isinstance(digest, str) else tuple(digest) \
+            if isinstance(digest, list) and not complete else ()
+        if (rel == NAME or not digests
+                or not all(isinstance(d, str) and len(d) == 64 for d in digests)):
             raise ModelError(f"{where}: entry {rel!r} is not a file name with its sha256")
-    return Manifest(gen["content_hash"], gen["version"], dict(files))
+        listed[rel] = digests
+    return Manifest(gen["content_hash"], gen["version"], listed, complete)
 
 
 def verify(folder: Folder, source: str) -> Manifest:
@@ -105,7 +135,10 @@ def verify(folder: Folder, source: str) -> Manifest:
     except OSError as exc:
         raise ModelError(f"{source}/{NAME}: {exc.strerror or exc}") from None
     manifest = parse(text, f"{source}/{NAME}")
-    for rel, digest in manifest.files.items():
+    if not manifest.complete:
+        raise ModelError(f"{source}: a generation into this folder did not finish (its "
+                         f"{NAME} says so); {hint}")
+    for rel, (digest,) in manifest.files.items():
         try:
             data = folder.joinpath(*rel.split("/")).read_bytes()
         except FileNotFoundError:

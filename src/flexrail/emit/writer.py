@@ -8,10 +8,13 @@ flexrail's own leftovers, below) is touched: symlinks, hard links, FIFOs and fil
 other programs in the same folder stay as they are.
 
 A set of files that includes a manifest (:mod:`flexrail.manifest`) is a model folder:
-its files are written first, then the files that the previous manifest listed and the
-new output no longer has are removed (if they are as flexrail wrote them: an edited one
-is left alone), then the new manifest is written, last.  Until
-that last step the folder's files do not match its manifest and loaders refuse it.
+a record that the folder is incomplete (listing every file of the old and the new
+generation, :func:`flexrail.manifest.render_pending`) takes the manifest's place, then
+its files are written, then the files that the previous manifest listed and the new
+output no longer has are removed (if they are as flexrail wrote them: an edited one is
+left alone), then the new manifest is written, last.  Until that last step loaders
+refuse the folder, and a run killed on the way leaves the next run a list of every file
+that is flexrail's.
 
 Each write first removes the temporary files that a killed flexrail left in the folders
 it writes to (those whose process is gone).  Files are not fsync'ed: a killed process
@@ -182,14 +185,22 @@ def _old_manifest(out: Path) -> manifest.Manifest | None:
         return None      # not a manifest flexrail can read: it lists nothing to remove
 
 
-def _remove_if_unchanged(path: Path, digest: str) -> None:
+def _current(path: Path) -> bytes | None:
+    try:
+        with open(path, "rb") as fh:
+            return fh.read()
+    except OSError:
+        return None
+
+
+def _remove_if_unchanged(path: Path, digests: tuple[str, ...]) -> None:
     """Remove a file of an earlier generation, unless someone changed it since (then it
     is theirs now, and it stays)."""
     try:
         if not stat.S_ISREG(os.lstat(path).st_mode):
             return
         with open(path, "rb") as fh:
-            if manifest.sha256(fh.read()) != digest:
+            if manifest.sha256(fh.read()) not in digests:
                 return
         os.unlink(path)
     except FileNotFoundError:
@@ -203,8 +214,10 @@ def write(files: Mapping[str, str | bytes], out_dir: str | Path) -> list[Path]:
 
     Each file atomically; a file whose content is unchanged is left as it is.  When
     ``files`` holds a manifest (:data:`flexrail.manifest.NAME`) the folder is a model
-    folder: the manifest is written last, after the removal of the files that the old
-    manifest listed and ``files`` no longer has.  Returns the paths of ``files``.
+    folder: first a record that the folder is incomplete and of every file that is
+    flexrail's takes the manifest's place, then the files are written, the files that the
+    old manifest listed and ``files`` no longer has are removed, and the manifest is
+    written last.  Returns the paths of ``files``.
     """
     out = Path(out_dir)
     rels = [manifest.check_relative_path(rel, "rendered file") for rel in files]
@@ -216,6 +229,14 @@ def write(files: Mapping[str, str | bytes], out_dir: str | Path) -> list[Path]:
     for folder in folders:
         clean_temporaries(folder)
     mode = 0o666 & ~_umask()
+    if has_manifest:
+        data = {rel: _bytes(files[rel]) for rel in rels}
+        changed = [rel for rel in rels if _current(out / rel) != data[rel]]
+        if not changed and not stale:
+            return [out / rel for rel in files]       # the folder is this output already
+        new = manifest.parse(data[manifest.NAME], "rendered manifest")
+        _atomic_write(out / manifest.NAME, _bytes(manifest.render_pending(
+            files, old, new.version, new.content_hash)), mode)
     for rel in rels:
         if rel != manifest.NAME:
             if not (out / rel).parent.is_dir():
