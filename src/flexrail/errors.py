@@ -50,10 +50,10 @@ class FileError(FlexrailError):
         super().__init__(f"{path}: {problem}")
 
 
-def describe_os_error(exc: OSError, path: object = None) -> str:
-    """``exc`` as one line naming the path: ``'d/r.json: Is a directory'``."""
-    where = path if path is not None else (exc.filename if exc.filename is not None else "")
+def describe_os_error(exc: OSError) -> str:
+    """An OS fault as one line naming its path: ``'d/r.json: Is a directory'``."""
     what = exc.strerror or str(exc) or type(exc).__name__
-    if exc.filename2 is not None and path is None:
-        where = f"{exc.filename} -> {exc.filename2}"
-    return f"{where}: {what}" if where != "" else what
+    if exc.filename is None:
+        return what
+    where = exc.filename if exc.filename2 is None else f"{exc.filename} -> {exc.filename2}"
+    return f"{where}: {what}"
