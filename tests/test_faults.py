@@ -15,7 +15,6 @@ import hashlib
 import json
 import os
 import random
-import shutil
 import signal
 import stat
 import subprocess
@@ -213,20 +212,18 @@ def test_kill_9_of_the_real_commands_at_random_instants(tmp_path, sibling):
     assert checksums(sibling) == before
 
 
-def test_ctrl_c_is_one_line_and_exit_130_and_the_folder_is_untouched(tmp_path):
-    out = tmp_path / "model"
-    shutil.copytree(GENERATED, out, ignore=shutil.ignore_patterns("__pycache__"))
-    (out / "flexrail_model.py").write_text("# an older model\n")   # so generate would write
-    before = folder_files(out)
-    proc = subprocess.Popen(flexrail("generate", "--out", str(out)),
-                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    time.sleep(1.5)                                    # deriving (SymPy), nothing written
+def test_ctrl_c_is_one_line_and_exit_130_and_nothing_is_written(tmp_path):
+    """SIGINT once `flexrail run` says it is designing (so the interpreter is in main)."""
+    proc = subprocess.Popen(flexrail("run", "--out", "res", "--json", "r.json"), cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = proc.stderr.readline()
+    assert first.startswith("... "), first
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
-    assert err.strip().splitlines() == ["flexrail: interrupted"]
-    assert folder_files(out) == before
+    assert [line for line in err.splitlines() if not line.startswith("... ")] == \
+        ["flexrail: interrupted"]
+    assert sorted(os.listdir(tmp_path)) == []
 
 
 def test_a_closed_pipe_ends_quietly(tmp_path):
