@@ -83,12 +83,12 @@ def default_run() -> str:
 @pytest.fixture(scope="module")
 def ran(copy) -> dict[str, str]:
     """Each runnable shell block, run in order in the copy: {block text: stdout}."""
-    if not GCC or not shutil.which("cmake") or not shutil.which("make"):
-        pytest.fail("the README's build lines need gcc, make and cmake")
+    if not GCC or not shutil.which("make"):
+        pytest.fail("the README's build lines need gcc and make")
     out = {}
     for text, slow in blocks("sh"):
-        if slow:
-            continue
+        if slow or ("cmake" in text and not shutil.which("cmake")):
+            continue          # (without cmake, the test of the builds says so)
         proc = sh(text, copy)
         assert proc.returncode == 0, f"README block failed:\n{text}\n{proc.stderr[-3000:]}"
         out[text] = proc.stdout
@@ -105,10 +105,12 @@ def test_the_first_block_is_install_and_run_then_install_tests_and_pytest():
 def test_every_runnable_shell_block_succeeds_and_builds(ran, copy):
     assert len(ran) >= 3
     assert (copy / "generated" / "c" / "example").is_file()
-    assert (copy / "cmake-build" / "example").is_file()
     assert (copy / "mymodel" / "flexrail-manifest.json").is_file()
     example = next(out for text, out in ran.items() if "generated/c/example" in text)
     assert "az_center" in example
+    if not shutil.which("cmake"):
+        pytest.skip("no cmake here: the README's cmake lines were not run")
+    assert (copy / "cmake-build" / "example").is_file()
 
 
 def test_the_c_snippet_compiles_against_the_generated_library_and_runs(ran, copy):
