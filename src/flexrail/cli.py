@@ -27,8 +27,16 @@ def _add_c_prefix(p: argparse.ArgumentParser) -> None:
                         "(NAME_model.h, NAME_state_space, NAME_NX; default: flexrail)")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (the usage is one ``--help`` away), status 2."""
+
+    def error(self, message: str):
+        _error(f"error: {message} (see `{self.prog} --help`)")
+        raise SystemExit(2)
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="flexrail", description="Flexible-bodied railway vehicle model generator "
         "with LQG active secondary suspension (Khadanga & Lee).")
     parser.add_argument("--version", action="version", version=f"flexrail {__version__}")
@@ -90,8 +98,10 @@ def cmd_generate(args) -> int:
     from flexrail.emit.c import c_prefix
     prefix = c_prefix(args.c_prefix)
     params = _load(args)
-    from flexrail.emit import write
+    from flexrail.emit import check_output_folder, write
     from flexrail.generation import generated_files
+    if not args.check:
+        check_output_folder(args.out)      # before the derivation, not after
     ir, dlqg, files, note = generated_files(params, prefix)
     out = Path(args.out)
     if note:
@@ -150,6 +160,11 @@ def cmd_run(args) -> int:
             raise ParameterError("--speeds", text, "each speed must be in (0, 600] km/h")
         speeds.append(v)
     t0 = time.perf_counter()
+    from flexrail.emit import check_output_file, check_output_folder
+    if not args.no_figures:
+        check_output_folder(args.out)
+    if args.json:
+        check_output_file(args.json)
     model = load_model(args.model)
     _progress("designing the controller (Padé design model), evaluating on the exact plant")
     c = compare(params, model, Settings(front_points=0 if args.no_figures else args.front,
@@ -165,9 +180,8 @@ def cmd_run(args) -> int:
         print("\nfigures: " + " ".join(figures))
     if args.json:
         doc = results_document(c, figures)
-        from flexrail.emit import write
-        target = Path(args.json)
-        write({target.name: json.dumps(doc, indent=1) + "\n"}, target.parent)
+        from flexrail.emit import write_file
+        write_file(args.json, json.dumps(doc, indent=1) + "\n")
         print(f"results: {args.json}")
     print(f"done in {time.perf_counter() - t0:.1f} s")
     return 0
@@ -190,7 +204,9 @@ def cmd_export_controller(args) -> int:
     dt = parse_sample_time(args.dt, "--dt")
     import json
 
-    from flexrail.emit import c_controller, write
+    from flexrail.emit import c_controller, check_output_folder, write
+    if not args.json or args.out_given:
+        check_output_folder(args.out)
     from flexrail.runtime.controller import controller_context, design_default, export_design
     from flexrail.runtime.controller_file import controller_document
     from flexrail.runtime.exact import exact_rms, improvement
@@ -208,8 +224,8 @@ def cmd_export_controller(args) -> int:
             "operating_point": {"speed_kmh": params.speed_kmh,
                                 "spectrum": params.spectrum.name, "modes": params.modes},
             "model_content_hash": model.content_hash, "c_design_hash": dlqg.design_hash})
-        target = Path(args.json)
-        write({target.name: json.dumps(doc, indent=1) + "\n"}, target.parent)
+        from flexrail.emit import write_file
+        write_file(args.json, json.dumps(doc, indent=1) + "\n")
         print(f"wrote {args.json} ({doc['format']}, design hash {doc['design']['design_hash']})")
     if not args.json or args.out_given:
         files = c_controller.render(controller_context(dlqg, model.content_hash, __version__),
@@ -254,14 +270,47 @@ COMMANDS = {"generate": cmd_generate, "run": cmd_run, "tune": cmd_tune,
             "track-report": cmd_track_report, "export-controller": cmd_export_controller}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = _parser()
-    args = parser.parse_args(argv)
+def _error(message: str) -> None:
+    """One line on stderr; a closed stderr is no reason for a traceback."""
     try:
-        return COMMANDS[args.command](args)
+        print(f"flexrail: {message}", file=sys.stderr, flush=True)
+    except OSError:
+        pass
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe: point stdout at /dev/null so the exit flush does not fail."""
+    import os
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command: 0 on success; a user mistake or an OS fault is one line on stderr
+    and status 2; Ctrl-C is one line and 130; a closed stdout (``| head``) ends quietly."""
+    from flexrail.errors import describe_os_error
+    try:
+        args = _parser().parse_args(argv)
+        status = COMMANDS[args.command](args)
+        sys.stdout.flush()     # a broken pipe shows here, not at exit
+        return status
     except FlexrailError as exc:
-        print(f"flexrail: error: {exc}", file=sys.stderr)
+        _error(f"error: {exc}")
         return 2
+    except SystemExit as exc:       # argparse: --help, --version, a usage error
+        return exc.code if isinstance(exc.code, int) else 0 if exc.code is None else 2
+    except BrokenPipeError:
+        _quiet_stdout()
+        return 141          # as a shell reports a process ended by SIGPIPE
+    except OSError as exc:
+        _error(f"error: {describe_os_error(exc)}")
+        return 2
+    except KeyboardInterrupt:
+        _error("interrupted")
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

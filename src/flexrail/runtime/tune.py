@@ -225,12 +225,19 @@ def format_evaluation(ev: Evaluation, params: Parameters) -> str:
     lines += ["improvement over passive (exact delays, continuous controller):"]
     lines += [f"  {k:<24}{v:+.1f} %" for k, v in ev.improvement.items()]
     lines += [f"  {u:<24}{v:.0f} N RMS" for u, v in ev.actuator_rms.items()]
-    w = ev.weights
-    lines += ["", "# a parameter file with these weights (flexrail run --params FILE):",
-              f'base = "{params.name}"', "", "[lqg]",
-              f"design_pade_order = {w.design_pade_order}",
-              f"controller_states = {w.controller_states}",
-              f"kalman_noise_scale = {w.kalman_noise_scale:g}",
-              f"R = [{w.R[0]:.4g}, {w.R[1]:.4g}]", "", "[lqg.Q]"]
-    lines += [f"{k} = {v:.4g}" for k, v in w.Q.items()]
+    lines += ["", "# A parameter file with these weights over the built-in preset: save the",
+              "# lines from here on as FILE.toml and pass --params FILE.toml (add the speed",
+              "# or track you tuned for under [operation] and [track])."]
+    lines += parameter_file(ev.weights).splitlines()
     return "\n".join(lines)
+
+
+def parameter_file(weights: LQGSettings) -> str:
+    """TOML that :func:`flexrail.params.load_parameters` reads back to these weights."""
+    lines = ['base = "e6_shinkansen"', "", "[lqg]",
+             f"design_pade_order = {weights.design_pade_order}",
+             f"controller_states = {weights.controller_states}",
+             f"kalman_noise_scale = {weights.kalman_noise_scale:g}",
+             f"R = [{weights.R[0]:.6g}, {weights.R[1]:.6g}]", "", "[lqg.Q]"]
+    lines += [f"{k} = {v:.6g}" for k, v in weights.Q.items()]
+    return "\n".join(lines) + "\n"
