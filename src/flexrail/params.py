@@ -349,7 +349,8 @@ def _lqg(section: Mapping[str, Any]) -> LQGSettings:
     design_order = _check_int("lqg.design_pade_order", section.get("design_pade_order", 2), 1,
                               MAX_PADE_ORDER)
     states = _check_int("lqg.controller_states", section.get("controller_states", 0), 0, 200)
-    scale = _positive("lqg.kalman_noise_scale", section.get("kalman_noise_scale", 1.0))
+    scale = _weight("lqg.kalman_noise_scale", section.get("kalman_noise_scale", 1.0),
+                    (1e-3, 1e3), "")
     return LQGSettings(tuple(sensors), q, r, noise, design_order, states, scale)
 
 
