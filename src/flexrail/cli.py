@@ -64,7 +64,43 @@ def _parser() -> argparse.ArgumentParser:
                      "(default: the built-in model)")
     exp.add_argument("--out", default="controller", metavar="DIR",
                      help="output folder (default: ./controller)")
+    _add_export_fmu(sub)
     return parser
+
+
+def _add_export_fmu(sub) -> None:
+    fmu = sub.add_parser("export-fmu", help="FMI 2.0 FMUs of the vehicle, the complete "
+                         "system and the LQG controller")
+    _add_params(fmu)
+    fmu.add_argument("--what", choices=["vehicle", "complete", "controller", "all"],
+                     default="all", help="which FMU (default: all three)")
+    fmu.add_argument("--kind", choices=["me", "cs", "both"], default="both",
+                     help="Model Exchange, Co-Simulation or both in one FMU (default: both; "
+                          "the controller is always Co-Simulation)")
+    fmu.add_argument("--dt", default="0.001", metavar="SECONDS",
+                     help="sample time of the controller FMU (default 0.001 s)")
+    fmu.add_argument("--out", default="fmu", metavar="DIR",
+                     help="output folder (default: ./fmu)")
+    fmu.add_argument("--sources-only", action="store_true",
+                     help="source-code FMUs only: do not build binaries/linux64/*.so")
+
+
+def cmd_export_fmu(args) -> int:
+    params = _load(args)
+    from flexrail.params import parse_sample_time
+    dt = parse_sample_time(args.dt, "--dt")
+    from flexrail.emit import write
+    from flexrail.fmu_export import WHAT, export_fmus
+    what = WHAT if args.what == "all" else (args.what,)
+    files = export_fmus(params, what, args.kind, dt, build=not args.sources_only,
+                        progress=_progress)
+    paths = write(files, args.out)
+    kinds = {"me": "Model Exchange", "cs": "Co-Simulation",
+             "both": "Model Exchange and Co-Simulation"}[args.kind]
+    built = "sources only" if args.sources_only else "sources and binaries/linux64"
+    print(f"wrote {' '.join(str(p) for p in paths)} (FMI 2.0, {built}; plant FMUs: {kinds}"
+          f"{', controller sampled every %g s' % dt if 'controller' in what else ''})")
+    return 0
 
 
 def _load(args):
@@ -198,7 +234,8 @@ def cmd_tune(args) -> int:
 
 
 COMMANDS = {"generate": cmd_generate, "run": cmd_run, "tune": cmd_tune,
-            "track-report": cmd_track_report, "export-controller": cmd_export_controller}
+            "track-report": cmd_track_report, "export-controller": cmd_export_controller,
+            "export-fmu": cmd_export_fmu}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

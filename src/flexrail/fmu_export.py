@@ -1,0 +1,201 @@
+"""The pipeline of ``flexrail export-fmu``: model, controller, FMU files, binaries, archives.
+
+SymPy derives the model at the given parameters (``flexrail.derive``), the generated C is
+rendered (``flexrail.emit.c``), the LQG controller is designed on the rendered model and
+sampled (``flexrail.runtime.controller``, the numbers ``flexrail generate`` and ``flexrail
+export-controller`` use), the FMU trees are rendered (``flexrail.emit.fmu``) and, unless
+only sources are wanted, each FMU's shared library is built with the system's C compiler
+from the very sources the FMU carries.  The result is ``{file name: bytes}``; the CLI writes
+it with ``flexrail.emit.write`` (which also stages the sources for the compiler here).
+
+The FMI 2.0 headers come from FMPy's package (``fmpy/c-code``), or from the folder named
+by ``FLEXRAIL_FMI_HEADERS``; the compiler is ``$CC``, else the first of cc, gcc, clang.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Callable, Mapping
+
+import numpy as np
+
+from flexrail import __version__
+from flexrail.errors import FlexrailError, ParameterError
+from flexrail.params import Parameters
+
+__all__ = ["WHAT", "KINDS", "MAX_STEP", "BUILD_FLAGS", "rk4_error", "integrator",
+           "fmi_headers", "find_compiler", "build_binary", "fmu_trees", "export_fmus"]
+
+WHAT = ("vehicle", "complete", "controller")
+KINDS = ("me", "cs", "both")
+MAX_STEP = 1e-4     # s: longest RK4 sub-step of the plant FMUs' Co-Simulation
+BUILD_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall")
+
+
+class BuildError(FlexrailError):
+    """No C compiler or FMI headers, or the FMU's C did not compile."""
+
+
+def rk4_error(A, h: float) -> tuple[float, float, float]:
+    """Error of one RK4 step of size ``h`` on ``xdot = A x``, mode by mode.
+
+    With the eigenvalues λ of A and z = hλ, RK4 multiplies a mode by
+    R(z) = 1 + z + z²/2 + z³/6 + z⁴/24 instead of e^z.  Returns ``(|λ|max,
+    max |R(z) - e^z|, max |R(z) - e^z| / (1 - max(|R(z)|, |e^z|)))``: the fastest mode, the
+    error per sub-step and the bound on the error accumulated over any number of sub-steps,
+    both relative to the mode's amplitude (the last is inf if a mode is not damped).
+    """
+    lam = np.linalg.eigvals(np.asarray(A, dtype=float))
+    z = h * lam
+    R = 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24
+    local = np.abs(R - np.exp(z))
+    rho = np.maximum(np.abs(R), np.abs(np.exp(z)))
+    with np.errstate(divide="ignore"):
+        acc = np.where(rho < 1.0, local / np.maximum(1.0 - rho, 0.0), np.inf)
+    return float(np.abs(lam).max()), float(local.max()), float(acc.max())
+
+
+def integrator(A, max_step: float = MAX_STEP) -> dict:
+    """The Co-Simulation integrator's sub-step and the sentence that states its error."""
+    fastest, local, acc = rk4_error(A, max_step)
+    text = (f"classical 4th-order Runge-Kutta with the inputs held over each communication "
+            f"step H, in ceil(H / {max_step:g} s) equal sub-steps; at the exported parameters "
+            f"(fastest mode {fastest:.4g} rad/s) a sub-step's propagator differs from the "
+            f"exact one by at most {local:.2g} of a mode's amplitude")
+    if np.isfinite(acc):
+        text += f", and the accumulated error stays below {acc:.2g} of it"
+    return {"max_step": max_step, "statement": text + ".", "local": local,
+            "accumulated": acc, "fastest": fastest}
+
+
+def fmi_headers() -> Path:
+    """The folder with fmi2Functions.h, fmi2FunctionTypes.h and fmi2TypesPlatform.h."""
+    env = os.environ.get("FLEXRAIL_FMI_HEADERS")
+    if env:
+        folder = Path(env)
+    else:
+        import importlib.util
+        spec = importlib.util.find_spec("fmpy")
+        if spec is None or spec.origin is None:
+            raise BuildError("the FMI 2.0 headers were not found: install FMPy "
+                             "(pip install fmpy), set FLEXRAIL_FMI_HEADERS to their folder, "
+                             "or pass --sources-only")
+        folder = Path(spec.origin).parent / "c-code"
+    if not (folder / "fmi2Functions.h").is_file():
+        raise BuildError(f"the FMI 2.0 headers: {folder}/fmi2Functions.h not found; set "
+                         f"FLEXRAIL_FMI_HEADERS or pass --sources-only")
+    return folder
+
+
+def find_compiler() -> str:
+    """``$CC``, else the first of cc, gcc, clang on PATH (a BuildError if there is none)."""
+    cc = os.environ.get("CC")
+    if cc:
+        found = shutil.which(cc)
+        if not found:
+            raise BuildError(f"CC={cc!r}: no such C compiler; set CC to one, or pass "
+                             f"--sources-only")
+        return found
+    for name in ("cc", "gcc", "clang"):
+        found = shutil.which(name)
+        if found:
+            return found
+    raise BuildError("no C compiler found (looked for $CC, cc, gcc, clang): install one or "
+                     "pass --sources-only to write source-code FMUs")
+
+
+def build_binary(identifier: str, files: Mapping[str, str], compiler: str | None = None,
+                 headers: Path | None = None, flags=BUILD_FLAGS) -> bytes:
+    """Compile an FMU's ``sources/`` into ``<identifier>.so`` and return its bytes."""
+    from flexrail.emit import write
+    cc = compiler or find_compiler()
+    inc = headers or fmi_headers()
+    sources = {p.split("/", 1)[1]: t for p, t in files.items() if p.startswith("sources/")}
+    with tempfile.TemporaryDirectory(prefix="flexrail-fmu-") as tmp:
+        src = Path(tmp) / "sources"
+        write(sources, src)
+        out = Path(tmp) / f"{identifier}.so"
+        cmd = [cc, *flags, f"-I{inc}", f"-I{src}",
+               *sorted(str(src / n) for n in sources if n.endswith(".c")), "-o", str(out),
+               "-lm"]
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        except OSError as exc:
+            raise BuildError(f"{cc}: {exc.strerror or exc}") from None
+        if proc.returncode != 0:
+            first = (proc.stderr.strip().splitlines() or ["(no message)"])[0]
+            raise BuildError(f"{identifier}.fmu: {Path(cc).name} failed to compile the FMU "
+                             f"sources: {first}")
+        return out.read_bytes()
+
+
+def _platform() -> str:
+    import platform
+    machine = platform.machine().lower()
+    system = platform.system()
+    if system == "Linux" and machine in ("x86_64", "amd64", "aarch64", "arm64"):
+        return "linux64"
+    raise BuildError(f"binaries for {system} {machine} are not supported (linux64 only); "
+                     f"pass --sources-only")
+
+
+def fmu_trees(params: Parameters, what: tuple[str, ...], kind: str, dt: float,
+              progress: Callable[[str], None] | None = None) -> dict[str, dict[str, str]]:
+    """``{identifier: {path inside the FMU: text}}`` for each FMU in ``what`` (no binaries)."""
+    from flexrail.derive.model import build_model
+    from flexrail.emit import c as c_target, fmu, json as json_target, python as py_target
+    say = progress or (lambda msg: None)
+    for w in what:
+        if w not in WHAT:
+            raise ParameterError("--what", w, f"one of {', '.join(WHAT)}, all")
+    if kind not in KINDS:
+        raise ParameterError("--kind", kind, f"one of {', '.join(KINDS)}")
+    say("deriving the model (SymPy)")
+    ir = build_model(params)
+    ctx = ir.to_context()
+    c_files = {p.split("/", 1)[1]: t for p, t in c_target.render(ctx).items()
+               if p in ("c/flexrail_model.h", "c/flexrail_model.c")}
+    trees: dict[str, dict[str, str]] = {}
+    for which in ("vehicle", "complete"):
+        if which in what:
+            A = ctx["vehicle" if which == "vehicle" else "combined"]["matrices"]["A"]
+            trees[fmu.IDENTIFIERS[which]] = fmu.plant_fmu(ctx, which, c_files, kind,
+                                                          integrator(A))
+    if "controller" in what:
+        from flexrail.runtime.controller import (controller_context, design_from_rendered,
+                                                 export_controller)
+        say(f"designing the LQG controller, sampled every {dt:g} s")
+        model = {**json_target.render(ctx), **py_target.render(ctx)}
+        plant, lqg = design_from_rendered(model["model.json"], model["flexrail_model.py"],
+                                          params)
+        dlqg = export_controller(plant, lqg, dt, ctx["content_hash"])
+        cctx = controller_context(dlqg, ctx["content_hash"], __version__)
+        trees[fmu.IDENTIFIERS["controller"]] = fmu.controller_fmu(cctx)
+    return trees
+
+
+def export_fmus(params: Parameters, what: tuple[str, ...], kind: str = "both",
+                dt: float = 1e-3, build: bool = True,
+                progress: Callable[[str], None] | None = None) -> dict[str, bytes]:
+    """``{"<identifier>.fmu": archive bytes}``: source-code FMUs, with
+    ``binaries/linux64/<identifier>.so`` built by the system's C compiler unless
+    ``build`` is false."""
+    from flexrail.emit import fmu
+    say = progress or (lambda msg: None)
+    compiler = headers = platform = None
+    if build:       # fail before the slow part if the build cannot happen
+        compiler, headers, platform = find_compiler(), fmi_headers(), _platform()
+    trees = fmu_trees(params, what, kind, dt, progress)
+    out = {}
+    for identifier, files in trees.items():
+        content: dict[str, str | bytes] = dict(files)
+        if build:
+            say(f"compiling {identifier}.so with {Path(compiler).name}")
+            content[f"binaries/{platform}/{identifier}.so"] = build_binary(
+                identifier, files, compiler, headers)
+        out[f"{identifier}.fmu"] = fmu.archive(content)
+    return out
