@@ -28,7 +28,8 @@ from flexrail.errors import FlexrailError, ParameterError
 from flexrail.params import Parameters
 
 __all__ = ["WHAT", "KINDS", "MAX_STEP", "BUILD_FLAGS", "rk4_error", "integrator",
-           "fmi_headers", "find_compiler", "build_binary", "fmu_trees", "export_fmus"]
+           "fmi_headers", "find_compiler", "build_binary", "fmu_trees", "trees_from_context",
+           "export_fmus"]
 
 WHAT = ("vehicle", "complete", "controller")
 KINDS = ("me", "cs", "both")
@@ -147,16 +148,22 @@ def fmu_trees(params: Parameters, what: tuple[str, ...], kind: str, dt: float,
               progress: Callable[[str], None] | None = None) -> dict[str, dict[str, str]]:
     """``{identifier: {path inside the FMU: text}}`` for each FMU in ``what`` (no binaries)."""
     from flexrail.derive.model import build_model
-    from flexrail.emit import c as c_target, fmu, json as json_target, python as py_target
-    say = progress or (lambda msg: None)
     for w in what:
         if w not in WHAT:
             raise ParameterError("--what", w, f"one of {', '.join(WHAT)}, all")
     if kind not in KINDS:
         raise ParameterError("--kind", kind, f"one of {', '.join(KINDS)}")
-    say("deriving the model (SymPy)")
-    ir = build_model(params)
-    ctx = ir.to_context()
+    (progress or (lambda msg: None))("deriving the model (SymPy)")
+    return trees_from_context(build_model(params).to_context(), params, what, kind, dt,
+                              progress)
+
+
+def trees_from_context(ctx: Mapping, params: Parameters, what: tuple[str, ...], kind: str,
+                       dt: float, progress: Callable[[str], None] | None = None
+                       ) -> dict[str, dict[str, str]]:
+    """:func:`fmu_trees` for a model already derived at ``params`` (its context)."""
+    from flexrail.emit import c as c_target, fmu, json as json_target, python as py_target
+    say = progress or (lambda msg: None)
     c_files = {p.split("/", 1)[1]: t for p, t in c_target.render(ctx).items()
                if p in ("c/flexrail_model.h", "c/flexrail_model.c")}
     trees: dict[str, dict[str, str]] = {}
