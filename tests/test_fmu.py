@@ -455,7 +455,7 @@ def test_closed_loop_of_two_fmus_reproduces_the_sampled_data_rms(built, runtime_
         ref[k] = loop.C @ x
         x = loop.A @ x + BN[k]
     scale = np.abs(ref).max(axis=0)
-    assert np.all(np.abs(Z - ref).max(axis=0) < 1e-6 * scale)
+    assert np.all(np.abs(Z - ref).max(axis=0) < 1e-8 * scale)
     rms = np.sqrt(np.mean(Z[settle:] ** 2, axis=0))
     exact = loop.stationary_rms()
     se = _rms_standard_error(loop, record)
