@@ -464,6 +464,44 @@ def test_closed_loop_of_two_fmus_reproduces_the_sampled_data_rms(built, runtime_
         assert se[i] < 0.05 * exact[name]
 
 
+def test_controller_fmu_takes_any_discrete_controller(tmp_path):
+    """A random controller with feed-through (Dd != 0), 3 states, 2 sensors, 1 force,
+    dt = 2 ms, against :meth:`DiscreteLQG.run`; communication steps of dt and of 3 dt
+    (three samples with the sensors held)."""
+    from fmpy.validation import validate_fmu
+
+    from flexrail.runtime.controller import DiscreteLQG, controller_context
+    rng = np.random.default_rng(3)
+    Ad = 0.5 * rng.standard_normal((3, 3)) / 3
+    ctrl = DiscreteLQG(Ad, rng.standard_normal((3, 2)), rng.standard_normal((1, 3)),
+                       np.array([[0.7, 0.0]]), 0.002, ("az_front", "travel_rear"), ("u1",),
+                       ("a", "b", "c"), "0123456789abcdef",
+                       {"V": {"az_front": 1e-6, "travel_rear": 1e-8}}).rounded()
+    files = fmu_emit.controller_fmu(controller_context(ctrl, "0123456789abcdef", "0.1.0"))
+    path = tmp_path / "c.fmu"
+    path.write_bytes(fmu_emit.archive(
+        {**files, "binaries/linux64/flexrail_lqg.so": build_binary("flexrail_lqg", files)}))
+    assert validate_fmu(str(path)) == []
+    md = _md(path)
+    deps = {u.variable.name: [d.name for d in u.dependencies] for u in md.outputs}
+    assert deps == {"u1": ["az_front"]} and md.modelVariables[2].variability == "continuous"
+    unzipped = fmpy.extract(str(path), str(tmp_path / "x"))
+    Y = rng.standard_normal((60, 2))
+    for hold in (1, 3):
+        c, _ = _slave(path, unzipped, f"c{hold}")
+        c.enterInitializationMode()
+        c.exitInitializationMode()
+        U = []
+        for k in range(0, len(Y), hold):
+            c.setReal([0, 1], list(Y[k]))
+            U.append(c.getReal([2])[0])
+            c.doStep(k * ctrl.dt, hold * ctrl.dt)
+        c.terminate()
+        c.freeInstance()
+        ref = ctrl.run(np.repeat(Y[::hold], hold, axis=0))[::hold, 0]
+        assert np.abs(np.array(U) - ref).max() < 1e-12 * np.abs(ref).max()
+
+
 # ------------------------------------------------------------------ strict C builds
 @pytest.mark.parametrize("compiler", COMPILERS)
 def test_fmu_sources_build_strictly_and_run_clean_under_sanitizers(built, compiler,
