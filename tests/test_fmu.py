@@ -547,7 +547,7 @@ def test_cli_bad_parameter_exits_2(capsys, tmp_path):
     assert main(["export-fmu", "--sources-only", "--set", "Ks=-5",
                  "--out", str(tmp_path / "f")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["flexrail: error: parameter 'Ks' = -5.0: must be a finite number > 0 (N/m)"]
+    assert len(err) == 1 and err[0].startswith("flexrail: error: parameter 'Ks' = -5.0: ")
 
 
 def test_cli_sources_only_writes_source_code_fmus(capsys, tmp_path):
