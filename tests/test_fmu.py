@@ -125,6 +125,13 @@ def test_dependencies_match_the_numbers_of_the_matrices(built, runtime_systems):
         want = {states[j] for j in np.flatnonzero(v["C2"][i])} | \
             {("u1", "u2")[j] for j in np.flatnonzero(v["D"][i])}
         assert {d.name for d in unknown.dependencies} == want
+    # initial unknowns: the same, and the parameters (all of the vehicle's)
+    params = {p["name"] for p in built["ctx"]["parameters"] if p["group"] == "vehicle"}
+    runtime = {u.variable.name: {d.name for d in u.dependencies}
+               for u in md.outputs + md.derivatives}
+    assert len(md.initialUnknowns) == 6 + 14
+    for unknown in md.initialUnknowns:
+        assert {d.name for d in unknown.dependencies} == runtime[unknown.variable.name] | params
 
 
 def test_archives_are_deterministic_and_the_guid_follows_the_content(built):

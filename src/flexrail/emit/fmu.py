@@ -257,6 +257,10 @@ def plant_fmu(ctx: Mapping, which: str, c_files: Mapping[str, str], kind: str,
             if (i, inp["col"]) in b_struct[inp["matrix"]]:
                 deps.append(input_index[inp["name"]])
         dv["deps"] = _dependencies(deps)
+    # at initialisation they also read the parameters the system's matrices use
+    used = [pv["index"] for pv in param_vars if pv["name"] in set(system["parameters"])]
+    for v in out_vars + der_vars:
+        v["init_deps"] = _dependencies([int(d) for d in v["deps"].split()] + used)
     _variables_xml(variables)
 
     # the bad-parameter message: each status code of flexrail_params_check -> its field
@@ -353,6 +357,7 @@ def controller_fmu(cctx: Mapping) -> dict[str, str]:
                             initial="calculated", unit="N",
                             description=f"actuator force {a} (u = Cd xc + Dd y)",
                             deps=_dependencies([j + 1 for j in feed[i]])))
+        out_vars[-1]["init_deps"] = out_vars[-1]["deps"]
     _variables_xml(variables)
     identifier = IDENTIFIERS["controller"]
     header = _header(cctx["version"], cctx["content_hash"],
