@@ -187,7 +187,7 @@ CASES = [
     ("model-manifest-garbage", lambda t: RUN + ["--model", model_copy(
         t, lambda f: (f / manifest.NAME).write_text("{"))], "m/flexrail-manifest.json",
      "not valid JSON"),
-    ("truth-order", lambda t: RUN + ["--truth-order", "99"], "'--truth-order'", "from 0"),
+    ("front", lambda t: RUN + ["--front", "99"], "'--front'", "from 0"),
     ("dt-zero", lambda t: ["export-controller", "--dt", "0"], "'--dt'", "sample time"),
     ("dt-text", lambda t: ["export-controller", "--dt", "fast"], "'--dt'", "sample time"),
 ]

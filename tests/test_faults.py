@@ -190,7 +190,7 @@ def test_kill_9_of_the_real_commands_at_random_instants(tmp_path, sibling):
     rng = random.Random(SEED + 2)
     generate = flexrail("generate", "--out", str(out))
     run = flexrail("run", "--model", str(out), "--out", str(tmp_path / "res"),
-                   "--json", str(tmp_path / "r.json"), "--truth-order", "0")
+                   "--json", str(tmp_path / "r.json"), "--front", "0")
     for args, life in ((generate, 4.5), (run, 5.0)):
         for _ in range(2):
             proc = subprocess.Popen(args, cwd=tmp_path, stdout=subprocess.DEVNULL,

@@ -254,7 +254,10 @@ def cmd_export_controller(args) -> int:
     veh, trk = sys.exact_vehicle(), sys.track
     passive = exact_rms(veh, trk)
     if args.json:
-        doc = controller_document(design.continuous, design.discrete, {
+        from flexrail.runtime.exact import LinearController
+        shipped = LinearController(dlqg.Ad, dlqg.Bd, dlqg.Cd, dlqg.Dd, dlqg.sensors,
+                                   dlqg.actuators, dlqg.dt, "lqg_discrete", dlqg.states)
+        doc = controller_document(design.continuous, shipped, {
             "model": design.description, "weights": design.weights,
             "sensor_noise": design.sensor_noise,
             "operating_point": {"speed_kmh": params.speed_kmh,

@@ -1,0 +1,150 @@
+"""The exact-delay plant (issue 12): the evaluators check each other and independent sources,
+and the shipped controller meets its targets there, read back from its JSON file."""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+from flexrail.cli import main
+from flexrail.params import load_parameters
+from flexrail.runtime.exact import exact_rms, improvement
+from flexrail.runtime.model import load_model, systems
+
+
+@lru_cache(maxsize=None)
+def setup():
+    from flexrail.runtime.controller import design_default
+    params = load_parameters()
+    model = load_model()
+    sys = systems(model, params)
+    return params, model, sys, design_default(params, sys)
+
+
+def test_closed_form_and_quadrature_agree_to_1e_6_passive_and_controlled():
+    params, model, sys, d = setup()
+    veh, trk = sys.exact_vehicle(), sys.track
+    for ctrl, noise in ((None, None), (d.continuous, d.sensor_noise)):
+        a = exact_rms(veh, trk, ctrl, noise, method="lyapunov")
+        b = exact_rms(veh, trk, ctrl, noise, method="quadrature")
+        for k, v in a.rms.items():
+            assert abs(v - b.rms[k]) <= 1e-6 * max(v, 1e-300), k
+            assert a.error[k] <= 1e-6 and b.error[k] <= 1e-6, k
+
+
+def test_passive_exact_rms_equals_the_independent_track_report_quadrature():
+    """runtime/delays.py integrates the passive vehicle's spectrum its own way (formulas of
+    the spectrum written out, lagged-covariance checks in test_delays)."""
+    from flexrail.runtime import delays
+    params, model, sys, d = setup()
+    ours = exact_rms(sys.exact_vehicle(), sys.track).rms
+    ref = delays.exact_rms(sys.vehicle, sys.values, sys.performance)
+    for k in sys.performance:
+        assert ours[k] == pytest.approx(ref[k].rms, rel=1e-8), k
+
+
+def test_pade_plants_converge_to_the_exact_figures_as_the_order_grows():
+    from flexrail.runtime.comparison import pade_loop_rms
+    from flexrail.runtime.design import design_plant
+    params, model, sys, d = setup()
+    exact = exact_rms(sys.exact_vehicle(), sys.track, d.continuous, d.sensor_noise).rms
+    worst = {}
+    for n in (2, 6, 12, 20):
+        pade = pade_loop_rms(design_plant(sys, n), d.continuous, d.sensor_noise)
+        worst[n] = max(abs(pade[k] / exact[k] - 1) for k in ("az_center", "pitch_acc", "u1"))
+    assert worst[20] < worst[12] < worst[6] < worst[2]
+    assert worst[20] < 0.02 and worst[2] > 0.05
+
+
+def test_exactly_shifted_simulation_agrees_with_the_exact_rms_within_its_statistics():
+    """200 s at 1 ms; the statistical error from 20 batch means (4 sigma allowed)."""
+    from flexrail.runtime.exact import close_loop
+    from flexrail.runtime.simulate import simulate_wheels
+    params, model, sys, d = setup()
+    veh, trk = sys.exact_vehicle(), sys.track
+    want = exact_rms(veh, trk, d.continuous, d.sensor_noise).rms
+    sim = simulate_wheels(close_loop(veh, d.continuous), trk, d.sensor_noise, 200.0, 1e-3, 11)
+    for name in ("az_center", "pitch_acc", "travel_front", "u1", "u2"):
+        x = sim.output(name)
+        batches = np.array([np.mean(b ** 2) for b in np.array_split(x, 20)])
+        ms, se = batches.mean(), batches.std(ddof=1) / np.sqrt(batches.size)
+        assert abs(ms - want[name] ** 2) <= 4 * se + 0.01 * want[name] ** 2, name
+
+
+def test_the_exported_default_controller_meets_every_target_on_the_exact_plant(tmp_path):
+    """Read back from the flexrail-controller/1 file, not from the tuner's record."""
+    from flexrail.runtime.controller_file import read_controller_document
+    from flexrail.runtime.comparison import PAPER_TABLE_IV
+    path = tmp_path / "c.json"
+    assert main(["export-controller", "--json", str(path)]) == 0
+    doc = json.loads(path.read_text())
+    assert doc["format"] == "flexrail-controller/1"
+    cont, disc = read_controller_document(doc)
+    assert cont.n_states <= 64 and disc.n_states <= 64 and disc.dt == 1e-3
+    params, model, sys, d = setup()
+    veh, trk = sys.exact_vehicle(), sys.track
+    passive = exact_rms(veh, trk).rms
+    active = exact_rms(veh, trk, cont, doc["design"]["sensor_noise"]).rms
+    imp = improvement(passive, active)
+    assert imp["az_center"] >= 60.0 and imp["pitch_acc"] >= 50.0
+    assert imp["travel_front"] >= -10.0 and imp["travel_rear"] >= -10.0
+    assert imp["az_front"] >= 0.0 and imp["az_rear"] >= 0.0
+    assert active["u1"] <= PAPER_TABLE_IV["u1"][0] and active["u2"] <= PAPER_TABLE_IV["u2"][0]
+    assert cont.is_stable and disc.is_stable
+
+
+def test_exogenous_lqr_split_equals_the_full_riccati_gain():
+    """The tuner's regulator (vehicle Riccati + Sylvester) against python-control's lqr."""
+    import control
+    from flexrail.runtime.design import design_plant, exogenous_lqr, lqg_weights
+    params, model, sys, d = setup()
+    plant = design_plant(sys, 4)
+    Q, R, _ = lqg_weights(params, plant)
+    Qx = plant.C2.T @ Q @ plant.C2
+    K_ref, _, _ = control.lqr(plant.A, plant.Bu, 0.5 * (Qx + Qx.T),
+                              R + plant.D.T @ Q @ plant.D, plant.C2.T @ Q @ plant.D)
+    K = exogenous_lqr(plant, Q, R, len(sys.states))
+    assert np.abs(K - K_ref).max() <= 1e-6 * np.abs(K_ref).max()
+
+
+def test_discrete_design_equals_python_control_dlqr_and_dlqe_on_a_quadrature_cost():
+    """The sampled cost by numerical quadrature (scipy quad_vec, not Van Loan), the plant by
+    control.c2d; dlqr and dlqe (python-control) give the same K and predictor gain L."""
+    import control
+    import scipy.integrate
+    import scipy.linalg
+    from flexrail.runtime.design import design_plant, discrete_lqg, lqg_weights
+    params, model, sys, d = setup()
+    plant = design_plant(sys, 2)
+    Q, R, V = lqg_weights(params, plant)
+    dt = 1e-3
+    n, m = plant.Bu.shape
+    ctrl = discrete_lqg(plant, Q, R, V, dt)
+    Ab = np.zeros((n + m, n + m))
+    Ab[:n, :n], Ab[:n, n:] = plant.A, plant.Bu
+    CD = np.hstack([plant.C2, plant.D])
+    M = CD.T @ Q @ CD
+    M[n:, n:] += R
+
+    def f(t):
+        P = scipy.linalg.expm(Ab * t)
+        return P.T @ M @ P
+    Md = scipy.integrate.quad_vec(f, 0.0, dt, epsabs=0, epsrel=1e-12)[0]
+    Md = 0.5 * (Md + Md.T)
+    G = plant.Bw @ plant.W @ plant.Bw.T
+    Wd = scipy.integrate.quad_vec(lambda t: scipy.linalg.expm(plant.A * t) @ G
+                                  @ scipy.linalg.expm(plant.A.T * t), 0.0, dt,
+                                  epsabs=0, epsrel=1e-12)[0]
+    Wd = 0.5 * (Wd + Wd.T)
+    sysd = control.c2d(control.ss(plant.A, plant.Bu, plant.C1, plant.D1), dt, "zoh")
+    K, _, _ = control.dlqr(sysd.A, sysd.B, Md[:n, :n], Md[n:, n:], Md[:n, n:])
+    assert np.abs(-ctrl.C - K).max() <= 1e-5 * np.abs(K).max()
+    # the predictor gain: python-control's dlqe gives the a-priori covariance P of the
+    # same discrete problem; L = Phi P C1' (C1 P C1' + V/dt)^-1
+    _, P, _ = control.dlqe(sysd.A, np.eye(n), plant.C1, Wd, np.diag(V) / dt)
+    C1, Vd = plant.C1, np.diag(V) / dt
+    L = sysd.A @ P @ C1.T @ np.linalg.inv(C1 @ P @ C1.T + Vd)
+    assert np.abs(ctrl.B - L).max() <= 1e-4 * np.abs(L).max()
