@@ -19,7 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @lru_cache(maxsize=None)
 def default_comparison():
-    return compare(default_parameters())
+    from flexrail.runtime.comparison import Settings
+    return compare(default_parameters(), settings=Settings(front_points=2))
 
 
 def test_default_design_beats_the_paper_with_realistic_sensors():
@@ -38,19 +39,55 @@ def test_default_design_beats_the_paper_with_realistic_sensors():
     assert c.rms["active"]["u2"] <= PAPER_TABLE_IV["u2"][0]
 
 
-def test_lyapunov_rms_agrees_with_a_seeded_200_s_simulation():
-    from flexrail.runtime.lqg import closed_loop
+def test_exact_rms_agrees_with_the_run_s_own_shifted_wheel_simulation():
+    """The 60 s record of `run` against the exact RMS: within 15 % (one record, no batches;
+    test_exact.py does the statistics properly)."""
     c = default_comparison()
-    plant = c.systems.plant()
-    loop = closed_loop(plant, c.design)
-    sim = simulation_rms(simulate(loop, c.design.noise_intensity, 200.0, 1e-3, seed=7))
     for name in ("az_center", "pitch_acc", "travel_front", "travel_rear", "u1", "u2"):
-        assert sim[name] == pytest.approx(c.rms["active"][name], rel=0.05), name
+        assert c.sim_rms["active"][name] == pytest.approx(c.rms["active"][name], rel=0.15), name
+
+
+def test_tables_say_which_plant_each_figure_is_on():
+    from flexrail.runtime.tables import format_tables
+    text = format_tables(default_comparison())
+    assert "EXACT-DELAY plant" in text and "Pade order 2 (NOT the vehicle)" in text
+    assert "method error" in text
+
+
+def test_plotted_curves_are_the_computed_responses():
+    """Fig. 5's line data equals |exact response| in dB; Fig. 7 marks the default design."""
+    import numpy as np
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from flexrail.runtime import figures
+    c = default_comparison()
+    drawn = {}
+    real_close = plt.close
+
+    def keep(fig=None):
+        if fig is not None and hasattr(fig, "axes"):
+            drawn[len(drawn)] = [[(ln.get_xdata(), ln.get_ydata()) for ln in ax.get_lines()]
+                                 for ax in fig.axes]
+        return real_close(fig)
+    plt.close = keep
+    try:
+        figures.render_figures(c)
+    finally:
+        plt.close = real_close
+    fig5 = drawn[3][0]
+    for k, (x, y) in zip(("passive", "active"), fig5):
+        np.testing.assert_allclose(x, c.f_hz)
+        np.testing.assert_allclose(y, 20 * np.log10(np.abs(c.response[k]["az_center"])))
+    star = [ln for ln in drawn[5][0] if len(ln[0]) == 1]
+    imp = c.improvement("active")
+    assert any(abs(x[0] - imp["pitch_acc"]) < 1e-9 and abs(y[0] - imp["az_center"]) < 1e-9
+               for x, y in star)
 
 
 def test_results_file_has_every_key_and_figures_exist(tmp_path, capsys):
     out, js = tmp_path / "fig", tmp_path / "r.json"
-    assert main(["run", "--out", str(out), "--json", str(js)]) == 0
+    assert main(["run", "--out", str(out), "--json", str(js), "--front", "2"]) == 0
     text = capsys.readouterr().out
     assert "Table III" in text and "Table IV" in text and "Sperling" in text
     doc = json.loads(js.read_text())
@@ -64,7 +101,7 @@ def test_results_file_has_every_key_and_figures_exist(tmp_path, capsys):
     for u in ("u1", "u2"):
         assert set(doc["actuators"][u]) == {"rms", "max"}
         assert doc["actuators"][u]["max"] > doc["actuators"][u]["rms"] > 0
-    assert len(doc["figures"]) == 5
+    assert len(doc["figures"]) == 6 and doc["plant"] == "exact wheel delays"
     for f in doc["figures"]:
         assert Path(f).stat().st_size > 10_000
     imp = doc["improvement_percent"]["az_center"]
@@ -126,14 +163,16 @@ def test_model_folder_from_generate_is_used(tmp_path, capsys):
     assert str(folder) in capsys.readouterr().out
 
 
-def test_zoh_simulation_of_the_real_closed_loop_equals_control_forced_response():
+def test_zoh_simulation_of_the_pade_loop_equals_control_forced_response():
     import control
     import numpy as np
 
+    from flexrail.runtime.comparison import design
     from flexrail.runtime.lqg import closed_loop
     c = default_comparison()
-    loop = closed_loop(c.systems.plant(), c.design)
-    res = simulate(loop, c.design.noise_intensity, 5.0, 1e-3, seed=3)
+    plant, lqg = design(c.params, c.systems)
+    loop = closed_loop(plant, lqg)
+    res = simulate(loop, lqg.noise_intensity, 5.0, 1e-3, seed=3)
     ref = control.forced_response(control.c2d(loop, 1e-3, "zoh"), res.t, res.inputs.T)
     want = np.asarray(ref.outputs).T
     scale = np.abs(want).max(axis=0)
@@ -153,7 +192,7 @@ def test_analytic_psd_of_the_real_loop_integrates_to_the_lyapunov_variance():
         f = lambda x: analytic_psd(passive, W, name, None, np.array([x]))[0]  # noqa: E731
         var = sum(scipy.integrate.quad(f, lo, hi, limit=400, epsabs=0)[0]
                   for lo, hi in ((0, 1), (1, 10), (10, 100), (100, 2000)))
-        assert var == pytest.approx(c.rms["passive"][name] ** 2, rel=2e-3), name
+        assert var == pytest.approx(c.pade2["passive"][name] ** 2, rel=2e-3), name
 
 
 def test_loaded_model_as_named_python_control_systems():

@@ -68,6 +68,11 @@ def _parser() -> argparse.ArgumentParser:
     tune = sub.add_parser("tune", help="search the LQG weights for the default targets")
     _add_params(tune)
     tune.add_argument("--model", metavar="DIR", help="model folder (default: built-in)")
+    tune.add_argument("--maxiter", type=int, default=300, metavar="N",
+                      help="Nelder-Mead evaluations after the grid (default 300)")
+    tune.add_argument("--front", type=int, default=0, metavar="N",
+                      help="instead: N points of the az_center/pitch_acc trade-off front on "
+                           "the exact plant (Fig. 7)")
 
     rep = sub.add_parser("track-report", help="wheel delays and the cost of the Padé delays")
     _add_params(rep)
@@ -296,12 +301,30 @@ def cmd_export_controller(args) -> int:
 
 def cmd_tune(args) -> int:
     params = _load(args)
+    from flexrail.errors import ParameterError
     from flexrail.runtime.model import load_model
-    from flexrail.runtime.tune import TARGETS, format_evaluation, tune
-    _progress("searching the weights (grid, then Nelder-Mead): about 10 s")
-    ev = tune(params, load_model(args.model))
+    from flexrail.runtime.tune import TARGETS, format_evaluation, front, tune
+    if not 0 <= args.maxiter <= 100000:
+        raise ParameterError("--maxiter", args.maxiter, "must be an integer from 0 to 100000")
+    if not 0 <= args.front <= 200:
+        raise ParameterError("--front", args.front, "must be an integer from 0 to 200")
+    model = load_model(args.model)
+    if args.front:
+        points = front(params, args.front, model, progress=_progress)
+        print("trade-off front on the exact-delay plant (other limits held):")
+        print(f"{'pitch_acc %':>12}{'az_center %':>13}{'travel_f %':>12}{'travel_r %':>12}"
+              f"{'u1 N':>8}{'u2 N':>8}")
+        for e in points:
+            if e.improvement:
+                i = e.improvement
+                print(f"{i['pitch_acc']:>12.1f}{i['az_center']:>13.1f}{i['travel_front']:>12.1f}"
+                      f"{i['travel_rear']:>12.1f}{e.actuator_rms['u1']:>8.0f}"
+                      f"{e.actuator_rms['u2']:>8.0f}")
+        return 0
+    _progress("searching the weights on the exact-delay plant (grid, then Nelder-Mead)")
+    ev = tune(params, model, maxiter=args.maxiter, progress=_progress)
     print("targets: " + ", ".join(f"{k} {v:g}" for k, v in TARGETS.items()))
-    print(format_evaluation(ev))
+    print(format_evaluation(ev, params))
     return 0 if ev.worst > 0 else 1
 
 
