@@ -14,7 +14,14 @@ the bogies (Y(l_i) q̇₁).  For the two-actuator E6 car this is
 
 and u_i acts −u_i on the body (DESIGN.md), so each term is a damping force.  E, the
 modal coordinates and the sensor map are read from the model's own matrices
-(:func:`modal_geometry`), never restated.
+(:func:`modal_geometry`), never restated.  Since E = Φ T⁻¹ (Φ the body's displacement
+at the actuators, T the modal coordinates), u = E diag(c) T ż_body does not depend on
+how each mode is scaled: c_m is always the force per m/s of mode m's share of the
+velocity at the actuator.
+
+Bounce and bending are driven by the same sum u₁ + u₂ (the first bending mode is
+symmetric, Y(l₁) = Y(l₂)), so c_bounce and c_bend act through one force pattern with
+two different velocity feedbacks; pitch uses the difference.
 
 The modal velocities are not measured.  They are estimated from car-body accelerometers
 by a band-limited integrator per mode,
