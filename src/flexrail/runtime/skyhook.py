@@ -358,9 +358,9 @@ def tune_skyhook(params: Parameters, model: GeneratedModel | None = None,
     """Tune the skyhook's gains and corner on the exact-delay plant of ``params``.
 
     A coarse grid over the logarithms of (c_bounce, c_pitch, c_bend, corner), then
-    Nelder-Mead (scipy) from its best point, on :func:`_score`: the smaller of the
-    az_center and pitch_acc margins to the LQG's targets, with every hard limit held
-    (a broken one is penalised 20:1).  The start is independent of :data:`DEFAULT_GAINS`,
+    Nelder-Mead (scipy) from its best point, restarted once with a smaller simplex, on
+    :func:`_score`: the smaller of the az_center and pitch_acc margins to the LQG's
+    targets, with every hard limit held (a broken one is penalised 20:1).  The start is independent of :data:`DEFAULT_GAINS`,
     so re-tuning checks the shipped gains.  ``progress`` receives lines with the number
     of designs scored and the time left, measured from the evaluations so far.
     """
@@ -372,30 +372,35 @@ def tune_skyhook(params: Parameters, model: GeneratedModel | None = None,
 
 def _tune(problem: _Problem, progress, maxiter: int) -> SkyhookResult:
     points = [np.array(x, dtype=float) for x in itertools.product(*_GRID)]
-    bar = Progress(len(points) + maxiter + 1, progress)
+    best = {"score": -math.inf, "x": None}
+    say = None if progress is None else (lambda line: progress(
+        f"{line}, best az_center/pitch_acc margin {best['score']:+.3f} with the limits held"))
+    bar = Progress(len(points) + maxiter + 1, say)
     # the search runs on the smooth penalised score; the answer is the best point that
     # holds every hard limit (the grid holds many: small gains change little)
-    best = {"score": -math.inf, "x": None}
 
     def score(x) -> float:
         try:
             res = problem.result(_gains_of(x), estimate_error=False)
         except DesignError:          # an unstable loop
-            bar.tick(best["score"])
+            bar.tick()
             return -1e3
         s = _score(res)
         if res.held >= 0.0 and s > best["score"]:
             best.update(score=s, x=np.array(x, dtype=float))
-        bar.tick(best["score"])
+        bar.tick()
         return s
 
     start = max(points, key=score)
-    x0 = best["x"] if best["x"] is not None else start
-    n = len(x0)
-    scipy.optimize.minimize(lambda x: -score(x), x0, method="Nelder-Mead",
-                            options={"maxfev": maxiter, "xatol": 1e-3, "fatol": 1e-5,
-                                     "initial_simplex": x0 + 0.2 * np.vstack(
-                                         [np.zeros(n), np.eye(n)])})
+    # Nelder-Mead, restarted once from its best with a smaller simplex: the optimum sits
+    # on the travel limit, where one simplex tends to collapse early
+    for step, budget in ((0.2, maxiter // 2), (0.05, maxiter - maxiter // 2)):
+        x0 = best["x"] if best["x"] is not None else start
+        n = len(x0)
+        scipy.optimize.minimize(lambda x: -score(x), x0, method="Nelder-Mead",
+                                options={"maxfev": budget, "xatol": 1e-4, "fatol": 1e-6,
+                                         "initial_simplex": x0 + step * np.vstack(
+                                             [np.zeros(n), np.eye(n)])})
     if best["x"] is None:
         raise DesignError("no skyhook gains hold the travel, end-acceleration and force "
                           "limits on this plant")
@@ -408,7 +413,8 @@ def format_result(res: SkyhookResult) -> str:
     lines = [f"modal skyhook on the exact-delay plant (sensors {', '.join(res.controller.sensors)}; "
              f"{res.controller.n_states} states; method error <= {res.max_error:.1e}):",
              f"  c_bounce {g.c_bounce:.4g} N s/m, c_pitch {g.c_pitch:.4g} N s/m, "
-             f"c_bend {g.c_bend:.4g} N s/m, integrator corner {g.corner_hz:.4g} Hz"]
+             f"c_bend {g.c_bend:.4g} N s/m, integrator corner {g.corner_hz:.4g} Hz",
+             "RMS reduction over passive (< 0: larger than passive):"]
     lines += [f"  {k:<14}{res.improvement[k]:+7.1f} %  (RMS {res.rms[k]:.4g}, passive "
               f"{res.passive[k]:.4g})" for k in res.improvement]
     lines += [f"  {u:<14}{v:7.0f} N RMS" for u, v in res.actuator_rms.items()]
