@@ -49,14 +49,15 @@ def main() -> None:
     tuned = tune_skyhook(params, model)
     print(f"tune_skyhook end to end: {time.perf_counter() - t0:.1f} s")
     print(format_result(evaluate_skyhook(params, model=model)))
-    print("\nspeed   shipped gains: az_center pitch_acc held | re-tuned: az_center pitch_acc held")
+    print("\nspeed       shipped gains (az_center, pitch_acc, held) | re-tuned at the speed")
     for v in (200, 250, 300, 360):
         p = load_parameters(overrides=[f"speed_kmh={v}"])
         fixed = evaluate_skyhook(p, model=model)
         re = tune_skyhook(p, model) if v != 300 else tuned
-        print(f"{v:4d} km/h   {fixed.improvement['az_center']:+6.1f} % {fixed.improvement['pitch_acc']:+6.1f} %"
-              f" {fixed.held:+.3f}   |  {re.improvement['az_center']:+6.1f} % "
-              f"{re.improvement['pitch_acc']:+6.1f} % {re.held:+.3f}")
+        fi, ri = fixed.improvement, re.improvement
+        print(f"{v:4d} km/h   {fi['az_center']:+6.1f} % {fi['pitch_acc']:+6.1f} %"
+              f" {fixed.held:+.3f}   |  {ri['az_center']:+6.1f} % "
+              f"{ri['pitch_acc']:+6.1f} % {re.held:+.3f}")
 
 
 if __name__ == "__main__":

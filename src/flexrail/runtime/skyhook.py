@@ -58,7 +58,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,7 +72,8 @@ from flexrail.runtime.tune import Progress, margins_of
 
 __all__ = ["SENSORS", "SkyhookGains", "DEFAULT_GAINS", "ModalGeometry", "SkyhookResult",
            "modal_geometry", "skyhook_vehicle", "skyhook_noise", "velocity_estimator",
-           "modal_skyhook", "skyhook_controller", "evaluate_skyhook", "tune_skyhook", "format_result"]
+           "modal_skyhook", "skyhook_controller", "evaluate_skyhook", "tune_skyhook",
+           "format_result"]
 
 SENSORS: tuple[str, ...] = ("az_front", "az_rear", "az_center")
 MODES: tuple[str, ...] = ("bounce", "pitch", "bend")
@@ -129,7 +130,7 @@ class ModalGeometry:
     """The maps between sensors, body coordinates, modes and actuators, read from the
     model's matrices.
 
-    ``S`` (sensors x 3): accelerations measured = S [z̈₁, z̈₂, q̈₁] (the accelerometer rows
+    ``S`` (sensors x 3): the accelerations measured = S [z̈₁, z̈₂, q̈₁] (accelerometer rows
     of C2/D against the body's acceleration rows of A/B3); ``T`` (3 x 3): modal velocities
     (bounce, pitch, bending, at the actuators) = T [ż₁, ż₂, q̇₁]; ``E`` (actuators x 3):
     the velocity at actuator i of a unit of mode m, so u = E diag(c) v_m.
@@ -360,9 +361,11 @@ def tune_skyhook(params: Parameters, model: GeneratedModel | None = None,
     A coarse grid over the logarithms of (c_bounce, c_pitch, c_bend, corner), then
     Nelder-Mead (scipy) from its best point, restarted once with a smaller simplex, on
     :func:`_score`: the smaller of the az_center and pitch_acc margins to the LQG's
-    targets, with every hard limit held (a broken one is penalised 20:1).  The start is independent of :data:`DEFAULT_GAINS`,
-    so re-tuning checks the shipped gains.  ``progress`` receives lines with the number
-    of designs scored and the time left, measured from the evaluations so far.
+    targets, with every hard limit held (a broken one is penalised 20:1; the answer is
+    the best point that holds them all).  The start is independent of
+    :data:`DEFAULT_GAINS`, so re-tuning checks the shipped gains.  ``progress`` receives
+    lines with the number of designs scored and the time left, measured from the
+    evaluations so far.
     """
     from threadpoolctl import threadpool_limits
     # small matrices: one BLAS thread is ~20x faster than two fighting over 2 cores
@@ -410,7 +413,8 @@ def _tune(problem: _Problem, progress, maxiter: int) -> SkyhookResult:
 def format_result(res: SkyhookResult) -> str:
     """The skyhook's exact-plant figures, one line each."""
     g = res.gains
-    lines = [f"modal skyhook on the exact-delay plant (sensors {', '.join(res.controller.sensors)}; "
+    sensors = ", ".join(res.controller.sensors)
+    lines = [f"modal skyhook on the exact-delay plant (sensors {sensors}; "
              f"{res.controller.n_states} states; method error <= {res.max_error:.1e}):",
              f"  c_bounce {g.c_bounce:.4g} N s/m, c_pitch {g.c_pitch:.4g} N s/m, "
              f"c_bend {g.c_bend:.4g} N s/m, integrator corner {g.corner_hz:.4g} Hz",
