@@ -136,13 +136,11 @@ def _comfort(f: np.ndarray, psd: np.ndarray) -> dict[str, float]:
     return {"iso2631_wk_rms": float(idx.a_w), "sperling_wz": float(idx.wz)}
 
 
-def _optional_skyhook(params, model, sys, say):
-    try:
-        from flexrail.runtime import skyhook
-    except ImportError:
-        return None
-    return skyhook.default_skyhook(params, model, sys) if hasattr(
-        skyhook, "default_skyhook") else None
+def _skyhook(params, model):
+    """The modal skyhook baseline with its shipped gains (tuned on the exact plant at the
+    preset's operating point, :func:`flexrail.runtime.skyhook.tune_skyhook`)."""
+    from flexrail.runtime.skyhook import evaluate_skyhook
+    return evaluate_skyhook(params, model=model)
 
 
 def compare(params: Parameters, model: GeneratedModel | None = None,
@@ -169,21 +167,18 @@ def compare(params: Parameters, model: GeneratedModel | None = None,
                                                        "active": design.continuous}
     if design.discrete is not None:
         controllers["discrete"] = design.discrete
-    sky = _optional_skyhook(params, model, sys, say)
-    if sky is not None:
-        controllers["skyhook"] = sky.controller
-
     t0 = time.perf_counter()
     say("exact-delay RMS: passive, LQG continuous, LQG 1 ms, skyhook")
     rms, err = {}, {}
     for case, ctrl in controllers.items():
-        noise = None if ctrl is None else (sky.sensor_noise if case == "skyhook" else V)
         try:
-            res = exact_rms(veh if case != "skyhook" else sky.vehicle, trk, ctrl, noise)
+            res = exact_rms(veh, trk, ctrl, None if ctrl is None else V)
         except ImportError:
             notes.append(f"{case}: the sampled-data evaluator is not installed")
             continue
         rms[case], err[case] = res.rms, res.max_error
+    sky = _skyhook(params, model)
+    rms["skyhook"], err["skyhook"] = sky.rms, sky.max_error
     step("exact_rms", t0)
 
     t0 = time.perf_counter()
