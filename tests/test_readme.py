@@ -161,46 +161,56 @@ def test_slow_blocks_parse_and_name_existing_files():
                     assert words[0] in ("pip", "pytest"), words
 
 
+def _table3(out: str) -> dict[str, list[str]]:
+    """Table III of a run: output -> its cells (RMS passive, LQG, skyhook, % LQG, % skyhook)."""
+    body = out.split("Table III", 1)[1].split("Table IV", 1)[0]
+    return {name: row(body, name).split("|")[0].split()[2:]
+            for name in ("az_center", "pitch_acc", "travel_front", "travel_rear", "az_front",
+                         "az_rear")}
+
+
+def _forces(out: str, case: int) -> list[float]:
+    body = out.split("Table IV", 1)[1]
+    return [float(row(body, u).split()[1 + 2 * case]) for u in ("u1", "u2")]
+
+
 def test_the_default_figures_quoted_are_those_of_flexrail_run(default_run):
-    design, truth = default_run.split("The same controller on a plant", 1)
-    table = dict(re.findall(r"^\| (.+?) \| (.+?) \| .+? \|$", README, re.M))
-    imp = {n: row(design, n).split("|")[0].split()[-1] for n in
-           ("az_center", "pitch_acc", "travel_front", "travel_rear", "az_front", "az_rear")}
-    assert table["`az_center` RMS reduction ≥ 60 %"] == f"{imp['az_center'][:-1]} %"
-    assert table["`pitch_acc` RMS reduction ≥ 50 %"] == f"{imp['pitch_acc'][:-1]} %"
-    assert table["each suspension travel ≤ 10 % above passive"] == (
-        f"+{-percent(imp['travel_front']):.1f} % front, +{-percent(imp['travel_rear']):.1f} % rear")
-    assert table["accelerations above the bogies no worse than passive"] == (
-        f"−{percent(imp['az_front']):.1f} %, −{percent(imp['az_rear']):.1f} %")
-    u1, u2 = (float(row(design, u).split()[1]) for u in ("u1", "u2"))
-    assert table["actuator RMS within Table IV (7.9 kN, 19.1 kN)"] == (
-        f"{u1 / 1000:.1f} kN, {u2 / 1000:.1f} kN")
-    m = re.search(r"`az_center` −([\d.]+) %, `pitch_acc` −([\d.]+) %, rear travel \+([\d.]+) %, "
-                  r"forces ([\d.]+) / ([\d.]+) kN", README)
-    assert row(truth, "az_center").split()[-1] == f"{m.group(1)}%"
-    assert row(truth, "pitch_acc").split()[-1] == f"{m.group(2)}%"
-    assert row(truth, "travel_rear").split()[-1] == f"-{m.group(3)}%"
-    forces = row(truth, "u1,").split()[-2:]
-    assert [f"{float(f) / 1000:.1f}" for f in forces] == [m.group(4), m.group(5)]
+    """The README's exact-plant table is Table III and IV of `flexrail run`."""
+    t3 = _table3(default_run)
+    table = {k: v for k, v in re.findall(r"^\| (.+?) \| (.+? \| .+?) \| .+? \|$", README, re.M)}
+    def cells(key):
+        return [c.strip() for c in table[key].split("|")]
+    lqg = {n: percent(v[3]) for n, v in t3.items()}
+    sky = {n: percent(v[4]) for n, v in t3.items()}
+    assert cells("`az_center` RMS reduction ≥ 60 %") == [f"{lqg['az_center']:.1f} %",
+                                                         f"{sky['az_center']:.1f} %"]
+    assert cells("`pitch_acc` RMS reduction ≥ 50 %") == [f"{lqg['pitch_acc']:.1f} %",
+                                                         f"{sky['pitch_acc']:.1f} %"]
+    assert cells("each suspension travel ≤ 10 % above passive") == [
+        f"+{-lqg['travel_front']:.1f} % front, +{-lqg['travel_rear']:.1f} % rear",
+        f"+{-sky['travel_front']:.1f} %, +{-sky['travel_rear']:.1f} %"]
+    assert cells("accelerations above the bogies no worse than passive") == [
+        f"−{lqg['az_front']:.1f} %, −{lqg['az_rear']:.1f} %",
+        f"−{sky['az_front']:.1f} %, −{sky['az_rear']:.1f} %"]
+    (u1, u2), (s1, s2) = _forces(default_run, 0), _forces(default_run, 1)
+    assert cells("actuator RMS within Table IV (7.9 kN, 19.1 kN)") == [
+        f"{u1 / 1000:.1f} kN, {u2 / 1000:.1f} kN", f"{s1 / 1000:.1f} kN, {s2 / 1000:.1f} kN"]
+    assert "| 300 | " + f"{lqg['az_center']:.1f} % / {lqg['pitch_acc']:.1f} % | met |" in README
 
 
 def test_the_claim_about_a_smaller_R_is_what_the_run_prints(ran, default_run):
-    [(text, out)] = [(t, o) for t, o in ran.items() if "lqg.R1=1e-9" in t]
-    default = default_run.split("The same controller on a plant", 1)[0]
-    out = out.split("The same controller on a plant", 1)[0]
+    [(text, out)] = [(t, o) for t, o in ran.items() if "lqg.R1=" in t]
     m = re.search(r"from (\d+) N and (\d+) N to (\d+) N and (\d+) N", README)
-    assert [row(default, "u1").split()[1], row(default, "u2").split()[1],
-            row(out, "u1").split()[1], row(out, "u2").split()[1]] == list(m.groups())
+    got = [f"{v:.0f}" for v in _forces(default_run, 0) + _forces(out, 0)]
+    assert got == list(m.groups())
     m = re.search(r"\(([\d.]+) m/s² against the default's ([\d.]+) m/s²\)", README)
-    assert row(out, "az_center").split()[3] == m.group(1)
-    assert row(default, "az_center").split()[3] == m.group(2)
-    m = re.search(r"`az_front` −([\d.]+) %, `az_rear` −([\d.]+) %\)", README)
-    assert row(out, "az_front").split()[4] == f"-{m.group(1)}%"
-    assert row(out, "az_rear").split()[4] == f"-{m.group(2)}%"
+    assert [_table3(out)["az_center"][1], _table3(default_run)["az_center"][1]] == list(m.groups())
+    m = re.search(r"`az_front` −([\d.]+) %\)", README)
+    assert percent(_table3(out)["az_front"][3]) == -float(m.group(1))
 
 
 def test_every_path_the_readme_names_exists():
-    made = {"mymodel", "model12", "m12", "cmake-build", "results", "mine", "controller",
+    made = {"mymodel", "model12", "m12", "cmake-build", "results", "mine", "controller", "fmu",
             "generated/c/example", "flexrail_lqg.h/.c"}     # made by the commands; a pair
     names = set(re.findall(r"`(\.{0,2}/?[\w./-]+/[\w./-]*|[\w-]+\.(?:py|toml|json|md|c|h))`",
                            README))

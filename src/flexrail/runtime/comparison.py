@@ -177,8 +177,13 @@ def compare(params: Parameters, model: GeneratedModel | None = None,
             notes.append(f"{case}: the sampled-data evaluator is not installed")
             continue
         rms[case], err[case] = res.rms, res.max_error
-    sky = _skyhook(params, model)
-    rms["skyhook"], err["skyhook"] = sky.rms, sky.max_error
+    from flexrail.errors import FlexrailError
+    try:
+        sky = _skyhook(params, model)
+        rms["skyhook"], err["skyhook"] = sky.rms, sky.max_error
+    except FlexrailError as exc:      # e.g. more bending modes than its three-mode map
+        sky = None
+        notes.append(f"skyhook: not evaluated here ({exc})")
     step("exact_rms", t0)
 
     t0 = time.perf_counter()
