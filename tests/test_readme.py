@@ -27,7 +27,8 @@ from conftest import ROOT
 README = (ROOT / "README.md").read_text()
 FENCE = re.compile(r"^( *)```(\w*)\n(.*?)^\1```", re.S | re.M)
 BASES = [ROOT, ROOT / "src" / "flexrail", ROOT / "src" / "flexrail" / "derive",
-         ROOT / "src" / "flexrail" / "emit", ROOT / "generated", ROOT / "generated" / "c"]
+         ROOT / "src" / "flexrail" / "emit", ROOT / "src" / "flexrail" / "emit" / "fmi",
+         ROOT / "generated", ROOT / "generated" / "c"]
 
 
 def blocks(kind: str) -> list[tuple[str, bool]]:
@@ -211,7 +212,10 @@ def test_the_claim_about_a_smaller_R_is_what_the_run_prints(ran, default_run):
 
 def test_every_path_the_readme_names_exists():
     made = {"mymodel", "model12", "m12", "cmake-build", "results", "mine", "controller", "fmu",
-            "generated/c/example", "flexrail_lqg.h/.c"}     # made by the commands; a pair
+            "generated/c/example", "flexrail_lqg.h/.c",     # made by the commands; a pair
+            "fmu_config.h", "fmu_model.c", "flexrail_vehicle.fmu", "flexrail_complete.fmu",
+            "flexrail_lqg.fmu", "modelDescription.xml", "sources", "binaries",
+            "documentation"}     # inside an exported FMU
     names = set(re.findall(r"`(\.{0,2}/?[\w./-]+/[\w./-]*|[\w-]+\.(?:py|toml|json|md|c|h))`",
                            README))
     checked = 0
