@@ -171,8 +171,14 @@ def _table3(out: str) -> dict[str, list[str]]:
 
 
 def _forces(out: str, case: int) -> list[float]:
+    """RMS forces of the first (LQG, case 0) or the last controller (skyhook, case -1) of
+    Table IV (its columns: the RMS of each controller, then the LQG's maximum)."""
     body = out.split("Table IV", 1)[1]
-    return [float(row(body, u).split()[1 + 2 * case]) for u in ("u1", "u2")]
+    out_ = []
+    for u in ("u1", "u2"):
+        values = row(body, u).split("|")[0].split()[1::2]
+        out_.append(float(values[:-1][case]))
+    return out_
 
 
 def test_the_default_figures_quoted_are_those_of_flexrail_run(default_run):
@@ -181,8 +187,9 @@ def test_the_default_figures_quoted_are_those_of_flexrail_run(default_run):
     table = {k: v for k, v in re.findall(r"^\| (.+?) \| (.+? \| .+?) \| .+? \|$", README, re.M)}
     def cells(key):
         return [c.strip() for c in table[key].split("|")]
-    lqg = {n: percent(v[3]) for n, v in t3.items()}
-    sky = {n: percent(v[4]) for n, v in t3.items()}
+    ncases = (len(next(iter(t3.values()))) + 1) // 2     # passive + controllers, then %
+    lqg = {n: percent(v[ncases]) for n, v in t3.items()}
+    sky = {n: percent(v[-1]) for n, v in t3.items()}
     assert cells("`az_center` RMS reduction ≥ 60 %") == [f"{lqg['az_center']:.1f} %",
                                                          f"{sky['az_center']:.1f} %"]
     assert cells("`pitch_acc` RMS reduction ≥ 50 %") == [f"{lqg['pitch_acc']:.1f} %",
@@ -193,7 +200,7 @@ def test_the_default_figures_quoted_are_those_of_flexrail_run(default_run):
     assert cells("accelerations above the bogies no worse than passive") == [
         f"−{lqg['az_front']:.1f} %, −{lqg['az_rear']:.1f} %",
         f"−{sky['az_front']:.1f} %, −{sky['az_rear']:.1f} %"]
-    (u1, u2), (s1, s2) = _forces(default_run, 0), _forces(default_run, 1)
+    (u1, u2), (s1, s2) = _forces(default_run, 0), _forces(default_run, -1)
     assert cells("actuator RMS within Table IV (7.9 kN, 19.1 kN)") == [
         f"{u1 / 1000:.1f} kN, {u2 / 1000:.1f} kN", f"{s1 / 1000:.1f} kN, {s2 / 1000:.1f} kN"]
     assert "| 300 | " + f"{lqg['az_center']:.1f} % / {lqg['pitch_acc']:.1f} % | met |" in README
@@ -207,7 +214,8 @@ def test_the_claim_about_a_smaller_R_is_what_the_run_prints(ran, default_run):
     m = re.search(r"\(([\d.]+) m/s² against the default's ([\d.]+) m/s²\)", README)
     assert [_table3(out)["az_center"][1], _table3(default_run)["az_center"][1]] == list(m.groups())
     m = re.search(r"`az_front` −([\d.]+) %\)", README)
-    assert percent(_table3(out)["az_front"][3]) == -float(m.group(1))
+    cells = _table3(out)["az_front"]
+    assert percent(cells[(len(cells) + 1) // 2]) == -float(m.group(1))
 
 
 def test_every_path_the_readme_names_exists():
