@@ -168,7 +168,8 @@ def _loop(vehicle: Vehicle, track: TrackBlocks, c: LinearController) -> _Loop:
     n, m, r, nc, nf = v.A.shape[0], len(v.actuators), len(v.sensors), c.n_states, \
         track.Af.shape[0]
     loop_gain = np.eye(m) - c.D @ v.D1
-    if np.linalg.cond(loop_gain) > 1e12:
+    size = 1.0 + np.linalg.norm(c.D @ v.D1, 2)
+    if np.linalg.svd(loop_gain, compute_uv=False)[-1] <= 1e-12 * size:
         raise DesignError(f"controller {c.name}: I - D D1 is singular (the algebraic loop "
                           f"through the sensors' feed-through has no unique force)")
     Mi = np.linalg.inv(loop_gain)
