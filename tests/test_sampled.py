@@ -12,6 +12,7 @@ copies per wheel, sampling phases, Stein equations, Gauss-Legendre over the peri
 * a seeded simulation with exactly shifted wheel inputs agrees within its statistical
   error, at 300 km/h and at a speed whose delays are not multiples of 1 ms;
 * as dt -> 0 the ZOH-discretised LQG converges linearly to the continuous exact RMS;
+* with a zero controller it is the passive vehicle of exact_rms (continuous closed form);
 * the spectral radius is that of the loop's own sampled matrix; bad input is one line.
 """
 
@@ -154,6 +155,19 @@ def test_spectral_radius_is_that_of_the_sampled_loop_matrix(default):
     got = sampled_exact_rms(veh, sys.track, ctl, V)
     assert got.details["spectral_radius"] == pytest.approx(rho, rel=1e-9)
     assert got.max_error <= 1e-6
+
+
+def test_zero_controller_is_the_passive_exact_vehicle_at_every_phase(default):
+    """With u = 0 the loop is the passive vehicle: exact_rms's continuous closed form."""
+    _, sys, _, _, veh, _ = default
+    zero = LinearController(np.zeros((1, 1)), np.zeros((1, 4)), np.zeros((2, 1)),
+                            np.zeros((2, 4)), veh.sensors, veh.actuators, dt=1e-3)
+    want = exact_rms(veh, sys.track)
+    for phase in (None, 0.0, 4e-4):
+        got = sampled_exact_rms(veh, sys.track, zero, phase=phase)
+        for k in veh.performance:
+            assert got.rms[k] == pytest.approx(want.rms[k], rel=1e-9)
+        assert got.rms["u1"] == got.rms["u2"] == 0.0
 
 
 # ---------------------------------------------------------------- simulation

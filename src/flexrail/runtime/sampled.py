@@ -63,6 +63,14 @@ iterative refinement as in [3]_) and the rounding of the sums (1e-14 of their ab
 terms).  The spectral radius of the sampled loop's monodromy is in ``details``; a loop
 with radius >= 1 raises :class:`~flexrail.errors.DesignError`.
 
+**Numerics.**  The states' variances span ~13 decades (m² to N²), so everything is done
+in coordinates of unit variance (from a first solve of each wheel's loop alone); the
+Stein residuals then measure what matters.  The matrix exponentials are taken on stacks
+(all nodes of a piece in one ``scipy.linalg.expm`` call) of the small continuous part
+[x_f; x; u] (18 states for the default vehicle); the controller states only enter through
+J and products of (2 + n + m + n_c)-square matrices.  A delay within 1e-9 dt of a
+multiple of dt is taken as that multiple.
+
 References
 ----------
 .. [1] Khadanga & Lee, eqs (16)-(19) (``paper.txt``).
@@ -74,6 +82,7 @@ References
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -209,54 +218,54 @@ class _Flows:
         self.nf, self.nq, self.na = nf, n + m, loop.J.shape[0]
         self.ncont = nf + n + m     # [xf; x; u]: the part of a copy that moves between samples
 
-    def _generator(self, ks) -> np.ndarray:
-        """Of [xf; x_k; u_k; ...] for the copies ks (u is held between samples)."""
+    def _generator(self, ks, held: bool = True) -> np.ndarray:
+        """Of [xf; x_k; u_k; ...] for the copies ks (u is held between samples), or of
+        [xf; x_k; ...] without the forces (``held=False``: what the noise reaches)."""
         L, nf = self.loop, self.nf
         n = L.A.shape[0]
-        size = nf + len(ks) * self.nq
+        width = self.nq if held else n
+        size = nf + len(ks) * width
         F = np.zeros((size, size))
         F[:nf, :nf] = L.Af
         for i, k in enumerate(ks):
-            o = nf + i * self.nq
+            o = nf + i * width
             F[o:o + n, :nf] = L.G[k]
             F[o:o + n, o:o + n] = L.A
-            F[o:o + n, o + n:o + self.nq] = L.B3
+            if held:
+                F[o:o + n, o + n:o + self.nq] = L.B3
         return F
-
-    def _rows(self, i: int) -> np.ndarray:
-        return np.r_[0:self.nf, self.nf + i * self.nq:self.nf + (i + 1) * self.nq]
-
-    def _embed(self, E: np.ndarray, i: int, j: int, eye: bool) -> np.ndarray:
-        out = np.zeros((E.shape[0], self.na, self.na))
-        if eye:
-            out[:] = np.eye(self.na)
-        out[:, :self.ncont, :self.ncont] = E[:, self._rows(i)][:, :, self._rows(j)]
-        return out
 
     def transitions(self, k: int, s) -> np.ndarray:
         """:math:`\\Phi_k(s)`, (N, na, na)."""
         s = np.atleast_1d(np.asarray(s, dtype=float))
         E = scipy.linalg.expm(self._generator((k,))[None] * s[:, None, None])
-        return self._embed(E, 0, 0, eye=True)
+        out = np.zeros((s.size, self.na, self.na))
+        out[:] = np.eye(self.na)
+        out[:, :self.ncont, :self.ncont] = E
+        return out
 
     def noisy(self, ks, s):
-        """([Φ_k(s) for k in ks], {(k, l): Q_kl(s)}), each (N, na, na), by Van Loan [2]_."""
+        """([Φ_k(s) for k in ks], {(k, l): Q_kl(s)}), each (N, na, na); Q by Van Loan [2]_
+        on [xf; x_k; ...] alone (the noise does not reach the held forces)."""
         s = np.atleast_1d(np.asarray(s, dtype=float))
-        F = self._generator(ks)
-        size = F.shape[0]
+        F = self._generator(ks, held=False)
+        size, nf, n = F.shape[0], self.nf, self.loop.A.shape[0]
         big = np.zeros((2 * size, 2 * size))
         big[:size, :size] = -F
-        big[:size, size:size + self.nf] = 0.0
-        big[:self.nf, size:size + self.nf] = self.loop.W * (self.loop.Bf @ self.loop.Bf.T)
+        big[:nf, size:size + nf] = self.loop.W * (self.loop.Bf @ self.loop.Bf.T)
         big[size:, size:] = F.T
         E = scipy.linalg.expm(big[None] * s[:, None, None])
-        Phi = np.swapaxes(E[:, size:, size:], 1, 2)
-        Q = Phi @ E[:, :size, size:]
+        Q = np.swapaxes(E[:, size:, size:], 1, 2) @ E[:, :size, size:]
         Q = 0.5 * (Q + np.swapaxes(Q, 1, 2))
-        Phis = [self._embed(Phi, i, i, eye=True) for i in range(len(ks))]
-        Qs = {(k, l): self._embed(Q, i, j, eye=False)
-              for i, k in enumerate(ks) for j, l in enumerate(ks)}
-        return Phis, Qs
+        rows = [np.r_[0:nf, nf + i * n:nf + (i + 1) * n] for i in range(len(ks))]
+        cont = np.r_[0:nf + n]                       # [xf; x] inside a copy's state
+        Qs = {}
+        for i, k in enumerate(ks):
+            for j, l in enumerate(ks):
+                Qa = np.zeros((s.size, self.na, self.na))
+                Qa[:, cont[:, None], cont[None, :]] = Q[:, rows[i]][:, :, rows[j]]
+                Qs[(k, l)] = Qa
+        return [self.transitions(k, s) for k in ks], Qs
 
 
 # ---------------------------------------------------------------- periodic solution
@@ -329,7 +338,7 @@ class _Periodic:
             for i in range(len(ph)):
                 M = self._jump(self.segments[i][0][k] @ M, k, (i + 1) % len(ph))
             mono.append(M)
-        self.spectral_radius = float(np.max(np.abs(np.linalg.eigvals(mono[0]))))
+        self.monodromies = mono
         self.stein = _Stein(mono)
         zero = {p: np.zeros((flows.na, flows.na)) for p in self.pairs}
         R = self.period(zero, noise=True)[0]
@@ -406,17 +415,14 @@ class _Terms:
         self.P_noise = None
         if np.any(V > 0):
             self.terms.append(("noise", 0, 0, 0.0, 0))
-            M0 = L.J @ flows.transitions(0, h)[0]
+            # the real loop samples at phase 0: the monodromy J Φ(h) of a copy sampled at
+            # the first phase; θ does not reach the filter block, where P stays zero
+            k0 = timing.phase_of.index(0)
+            M0 = periodic.monodromies[k0]
             Q = L.J_noise @ np.diag(V / h) @ L.J_noise.T
-            nf = flows.nf
-            # θ does not reach the filter block: solve on the loop states alone
-            P = np.zeros_like(Q)
-            P[nf:, nf:] = scipy.linalg.solve_discrete_lyapunov(M0[nf:, nf:], Q[nf:, nf:],
-                                                               method="bilinear")
+            P = periodic.stein.solve(k0, k0, Q)
             P = 0.5 * (P + P.T)
-            dP = np.zeros_like(Q)
-            dP[nf:, nf:] = scipy.linalg.solve_discrete_lyapunov(
-                M0[nf:, nf:], (M0 @ P @ M0.T + Q - P)[nf:, nf:], method="bilinear")
+            dP = periodic.stein.solve(k0, k0, M0 @ P @ M0.T + Q - P)
             self.P_noise, self.dP_noise = P + dP, dP
 
     @staticmethod
@@ -456,13 +462,15 @@ class _Terms:
         before = bool(t[0] < delta)
         which, s = (l, t) if before else (k, t - delta)
         N, rho = (lag + 1, delta - t) if before else (lag, h + delta - t)
+        nt = t.size
+        Phik_all = fl.transitions(k, np.concatenate([t, rho, s] if corrected else [t, rho]))
         if N == 0:
             left = C @ fl.transitions(k, lag * h + delta)
         else:
-            left = (C @ fl.transitions(k, t)) @ self._power(k, N) @ fl.transitions(k, rho)
+            left = (C @ Phik_all[:nt]) @ self._power(k, N) @ Phik_all[nt:2 * nt]
         base = per.at(k, l, which, corrected)
         if corrected:
-            Phik, Phil, Q = fl.transitions(k, s), fl.transitions(l, s), None
+            Phik, Phil, Q = Phik_all[2 * nt:], fl.transitions(l, s), None
         else:
             (Phik, Phil), Qs = fl.noisy((k, l), s)
             Q = Qs[(k, l)]
@@ -477,20 +485,33 @@ def _quad(L: np.ndarray, P: np.ndarray, R: np.ndarray) -> np.ndarray:
     return np.sum((L @ P) * R, axis=-1)
 
 
-def _average(terms: _Terms, term, h: float, rate: float, panels: int, nodes: int,
-             corrected: bool = False) -> np.ndarray:
-    """(1/h) ∫_0^h of the term by Gauss-Legendre on its pieces."""
-    x, w = np.polynomial.legendre.leggauss(nodes)
-    total = 0.0
+@functools.lru_cache(maxsize=None)
+def _gauss_legendre(nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.polynomial.legendre.leggauss(nodes)
+
+
+def _average(terms: _Terms, term, h: float, rate: float, panels: int, rules,
+             corrected: bool = False) -> list[np.ndarray]:
+    """(1/h) ∫_0^h of the term by Gauss-Legendre on its pieces, one result per number of
+    nodes in ``rules`` (all nodes of a piece in one evaluation)."""
+    totals = [0.0] * len(rules)
     br = terms.breaks(term, h)
     for a, b in zip(br[:-1], br[1:]):
         count = panels * max(1, math.ceil((b - a) * rate / _PANEL_RATE))
         edges = np.linspace(a, b, count + 1)
         half = 0.5 * np.diff(edges)
-        t = ((edges[:-1] + half)[:, None] + half[:, None] * x[None, :]).ravel()
-        weights = (half[:, None] * w[None, :]).ravel()
-        total = total + weights @ terms.values(term, t, corrected)
-    return total / h
+        mid = edges[:-1] + half
+        ts, ws = [], []
+        for nodes in rules:
+            x, w = _gauss_legendre(nodes)
+            ts.append((mid[:, None] + half[:, None] * x[None, :]).ravel())
+            ws.append((half[:, None] * w[None, :]).ravel())
+        values = terms.values(term, np.concatenate(ts), corrected)
+        start = 0
+        for i, w in enumerate(ws):
+            totals[i] = totals[i] + w @ values[start:start + w.size]
+            start += w.size
+    return [total / h for total in totals]
 
 
 # ---------------------------------------------------------------- the public function
@@ -534,8 +555,8 @@ def sampled_exact_rms(vehicle: Vehicle, track: TrackBlocks, controller: LinearCo
     rho = float(np.max(np.abs(np.linalg.eigvals(M0))))
     if not rho < 1.0:
         raise DesignError(f"the sampled-data loop of controller {controller.name} at dt = "
-                          f"{h:g} s is unstable on the exact-delay plant (spectral radius "
-                          f"{rho:.6g} >= 1): no stationary RMS")
+                          f"{h:g} s is unstable (spectral radius {rho:.6g} >= 1): no "
+                          f"stationary RMS")
     flows = _Flows(loop.scaled(_scale(flows)))
     timing = _timing(track.delays, h)
     terms = _Terms(flows, timing, _Periodic(flows, timing), V)
@@ -551,9 +572,8 @@ def sampled_exact_rms(vehicle: Vehicle, track: TrackBlocks, controller: LinearCo
     else:
         for panels in (2 ** i for i in range(_MAX_DOUBLINGS + 1)):
             for term in terms.terms:
-                fine = _average(terms, term, h, rate, panels, _NODES[1])
-                coarse = _average(terms, term, h, rate, panels, _NODES[0])
-                solve = np.abs(_average(terms, term, h, rate, panels, _NODES[0], True))
+                fine, coarse = _average(terms, term, h, rate, panels, _NODES[::-1])
+                solve = np.abs(_average(terms, term, h, rate, panels, _NODES[:1], True)[0])
                 parts[term] = (fine, np.abs(fine - coarse), solve)
             scale = sum(np.abs(p[0]) for p in parts.values())
             if np.all(sum(p[1] for p in parts.values()) <= _RTOL * scale):
