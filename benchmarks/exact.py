@@ -61,9 +61,9 @@ def sampled_section() -> None:
             print(f"dt = {dt * 1e3:g} ms: {exc}")
             continue
         peer = sampled_data_loop(plant, dlqg)
-        t_exact, exact = best_of(lambda: sampled_exact_rms(vehicle, sys.track, ctl, V))
-        t_inst, inst = best_of(lambda: sampled_exact_rms(vehicle, sys.track, ctl, V,
-                                                         phase=0.0))
+        t_exact, exact = best_of(lambda c=ctl: sampled_exact_rms(vehicle, sys.track, c, V))
+        t_inst, inst = best_of(lambda c=ctl: sampled_exact_rms(vehicle, sys.track, c, V,
+                                                               phase=0.0))
         t_peer, pade = best_of(peer.stationary_rms)
         print(f"dt = {dt * 1e3:g} ms, spectral radius {exact.details['spectral_radius']:.6f},"
               f" estimated relative error {exact.max_error:.1e}")

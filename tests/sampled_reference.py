@@ -159,7 +159,7 @@ def simulate_sampled(veh, trk, ctl, V, n_sub: int, duration: float, seed: int,
     h = ctl.dt
     hf, r = _grid(trk, ctl, n_sub)
     st = _FineStep(veh, trk, hf)
-    n, m, nf = st.n, st.m, st.nf
+    n, nf = st.n, st.nf
     d = np.sqrt(np.diag(st.Q))
     lam, U = np.linalg.eigh(st.Q / np.outer(d, d))
     keep = lam > 1e-13 * lam.max()

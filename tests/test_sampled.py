@@ -24,7 +24,7 @@ import pytest
 from flexrail.errors import DesignError, ParameterError
 from flexrail.params import load_parameters
 from flexrail.runtime.comparison import design, lqg_weights
-from flexrail.runtime.exact import (LinearController, TrackBlocks, Vehicle, exact_rms)
+from flexrail.runtime.exact import LinearController, TrackBlocks, Vehicle, exact_rms
 from flexrail.runtime.lqg import design_lqg
 from flexrail.runtime.model import load_model, systems
 from flexrail.runtime.sampled import sampled_exact_rms
@@ -168,6 +168,21 @@ def test_zero_controller_is_the_passive_exact_vehicle_at_every_phase(default):
         for k in veh.performance:
             assert got.rms[k] == pytest.approx(want.rms[k], rel=1e-9)
         assert got.rms["u1"] == got.rms["u2"] == 0.0
+
+
+def test_continuous_in_the_delays_across_a_multiple_of_dt(default):
+    """At 300 km/h every delay is a multiple of 1 ms (one sampling phase); moved by
+    ±1e-9 s they are not (four phases): the RMS moves by ~1e-8, not by a jump."""
+    _, sys, _, lqg, veh, V = default
+    ctl = _zoh(lqg, veh, 1e-3)
+    at = sampled_exact_rms(veh, sys.track, ctl, V)
+    trk = sys.track
+    for eps in (1e-9, -1e-9):
+        moved = TrackBlocks(trk.Af, trk.Bf, trk.Cf, trk.W,
+                            trk.delays + eps * np.array([0.0, 1.0, 2.0, -1.0]))
+        got = sampled_exact_rms(veh, moved, ctl, V)
+        assert got.details["sample_phases"] == 4.0
+        assert max(abs(got.rms[k] / at.rms[k] - 1) for k in at.rms) < 1e-6
 
 
 # ---------------------------------------------------------------- simulation

@@ -123,7 +123,7 @@ class _Loop:
         nf, n, m = self.Af.shape[0], self.A.shape[0], self.B3.shape[1]
         return nf, n, m, self.J.shape[0] - nf - n - m
 
-    def scaled(self, scale: np.ndarray) -> "_Loop":
+    def scaled(self, scale: np.ndarray) -> _Loop:
         """The same loop in the coordinates a = diag(scale) ã.
 
         The states' variances span ~13 decades (m² to N²); in coordinates of unit
@@ -485,7 +485,7 @@ def _quad(L: np.ndarray, P: np.ndarray, R: np.ndarray) -> np.ndarray:
     return np.sum((L @ P) * R, axis=-1)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _gauss_legendre(nodes: int) -> tuple[np.ndarray, np.ndarray]:
     return np.polynomial.legendre.leggauss(nodes)
 
