@@ -82,7 +82,6 @@ References
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -485,15 +484,10 @@ def _quad(L: np.ndarray, P: np.ndarray, R: np.ndarray) -> np.ndarray:
     return np.sum((L @ P) * R, axis=-1)
 
 
-@functools.cache
-def _gauss_legendre(nodes: int) -> tuple[np.ndarray, np.ndarray]:
-    return np.polynomial.legendre.leggauss(nodes)
-
-
 def _average(terms: _Terms, term, h: float, rate: float, panels: int, rules,
              corrected: bool = False) -> list[np.ndarray]:
-    """(1/h) ∫_0^h of the term by Gauss-Legendre on its pieces, one result per number of
-    nodes in ``rules`` (all nodes of a piece in one evaluation)."""
+    """(1/h) ∫_0^h of the term by Gauss-Legendre on its pieces, one result per rule
+    (nodes, weights on [-1, 1]) in ``rules`` (all nodes of a piece in one evaluation)."""
     totals = [0.0] * len(rules)
     br = terms.breaks(term, h)
     for a, b in zip(br[:-1], br[1:]):
@@ -502,8 +496,7 @@ def _average(terms: _Terms, term, h: float, rate: float, panels: int, rules,
         half = 0.5 * np.diff(edges)
         mid = edges[:-1] + half
         ts, ws = [], []
-        for nodes in rules:
-            x, w = _gauss_legendre(nodes)
+        for x, w in rules:
             ts.append((mid[:, None] + half[:, None] * x[None, :]).ravel())
             ws.append((half[:, None] * w[None, :]).ravel())
         values = terms.values(term, np.concatenate(ts), corrected)
@@ -563,6 +556,7 @@ def sampled_exact_rms(vehicle: Vehicle, track: TrackBlocks, controller: LinearCo
     rate = 2.0 * max(np.max(np.abs(np.linalg.eigvals(loop.A))),
                      np.max(np.abs(np.linalg.eigvals(loop.Af))))
     outputs = vehicle.performance + vehicle.actuators
+    rules = [np.polynomial.legendre.leggauss(n) for n in _NODES]
     parts = {}
     if phase is not None:
         for term in terms.terms:
@@ -572,8 +566,8 @@ def sampled_exact_rms(vehicle: Vehicle, track: TrackBlocks, controller: LinearCo
     else:
         for panels in (2 ** i for i in range(_MAX_DOUBLINGS + 1)):
             for term in terms.terms:
-                fine, coarse = _average(terms, term, h, rate, panels, _NODES[::-1])
-                solve = np.abs(_average(terms, term, h, rate, panels, _NODES[:1], True)[0])
+                fine, coarse = _average(terms, term, h, rate, panels, rules[::-1])
+                solve = np.abs(_average(terms, term, h, rate, panels, rules[:1], True)[0])
                 parts[term] = (fine, np.abs(fine - coarse), solve)
             scale = sum(np.abs(p[0]) for p in parts.values())
             if np.all(sum(p[1] for p in parts.values()) <= _RTOL * scale):
