@@ -57,7 +57,8 @@ with N the samples in :math:`(t - \\Delta_{kl}, t]` and ρ the time to the first
 **The period average** is a Gauss-Legendre quadrature over t on the pieces between the
 points where a term changes formula (t = 0 and :math:`t = \\Delta_{kl} \\bmod h`); each
 piece is a sum of exponentials with the vehicle's and filter's rates, so a few nodes give
-full accuracy.  The error estimate adds the difference between 4 and 8 nodes per panel,
+full accuracy.  The result uses 6 nodes per panel; the error estimate adds its difference
+from 3 nodes (panels are halved until that is below 1e-10 of the variance),
 the first-order correction of the periodic solution (its residual after one period,
 iterative refinement as in [3]_) and the rounding of the sums (1e-14 of their absolute
 terms).  The spectral radius of the sampled loop's monodromy is in ``details``; a loop
@@ -95,7 +96,7 @@ from flexrail.runtime.exact import ExactRMS, LinearController, TrackBlocks, Vehi
 __all__ = ["sampled_exact_rms"]
 
 _SNAP = 1e-9            # a delay within this fraction of dt of a sample multiple is one
-_NODES = (4, 8)         # Gauss-Legendre nodes per panel: result and error estimate
+_NODES = (3, 6)         # Gauss-Legendre nodes per panel: error estimate and result
 _PANEL_RATE = 0.5       # a panel spans at most this over the fastest continuous rate
 _RTOL = 1e-10           # panels are doubled until the quadrature error is below this
 _MAX_DOUBLINGS = 4
