@@ -1,11 +1,15 @@
-"""Exact-delay evaluation speed, each beside a named peer in the same run.
+"""Exact-delay evaluation speed, each beside a named peer measured in the same run.
 
-Sampled-data loop: one exact-delay evaluation (period-averaged RMS and its error
-estimate, :func:`flexrail.runtime.sampled.sampled_exact_rms`) of a 52-state discrete LQG
-(designed on the Padé-12 complete system, exact ZOH) beside
-``SampledDataLoop.stationary_rms`` of the same controller on that Padé-12 design model
-(one discrete Lyapunov equation at the sample instants; not exact in the delays), and the
-RMS both give.
+1. Continuous loop: one exact-delay evaluation (closed form with its error estimate,
+   :func:`flexrail.runtime.exact.exact_rms`) of a 32-state controller (the shipped LQG
+   reduced by balanced truncation) beside the Lyapunov evaluation of the same loop on the
+   Padé-12 complete system (:func:`flexrail.runtime.comparison.pade_loop_rms`, the peer),
+   and the quadrature route of the same exact figure.
+2. Sampled-data loop: the shipped 52-state 1 ms discrete LQG, period-averaged exact-delay
+   RMS (:func:`flexrail.runtime.sampled.sampled_exact_rms`) beside
+   ``SampledDataLoop.stationary_rms`` on its Padé-12 design model (one discrete Lyapunov
+   equation at the sample instants; not exact in the delays).
+3. ``flexrail tune`` end to end on the exact plant (grid + Nelder-Mead), wall time.
 
     python benchmarks/exact.py
     OPENBLAS_NUM_THREADS=1 python benchmarks/exact.py   # on a busy machine: small matrices
@@ -15,24 +19,22 @@ RMS both give.
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import time
 
-import numpy as np
+from threadpoolctl import threadpool_limits
 
-from flexrail.errors import DesignError
 from flexrail.params import default_parameters
-from flexrail.runtime.comparison import lqg_weights
-from flexrail.runtime.controller import discretise_controller, sampled_data_loop
-from flexrail.runtime.exact import LinearController
-from flexrail.runtime.lqg import design_lqg
+from flexrail.runtime.comparison import pade_loop_rms
+from flexrail.runtime.controller import DiscreteLQG, design_default, sampled_data_loop
+from flexrail.runtime.design import balanced_truncation, continuous_controller, design_plant
+from flexrail.runtime.exact import exact_rms
 from flexrail.runtime.model import load_model, systems
-from flexrail.runtime.robustness import truth_plant
 from flexrail.runtime.sampled import sampled_exact_rms
 
-PADE_ORDER = 12          # 14 vehicle + 2 filter + 3 x 12 delay states = 52
 
-
-def best_of(fn, repeat=5):
+def best_of(fn, repeat=7):
     times, out = [], None
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -41,44 +43,50 @@ def best_of(fn, repeat=5):
     return min(times), out
 
 
-def sampled_section() -> None:
-    params = default_parameters()
-    sys = systems(load_model(), params)
-    plant = truth_plant(sys, PADE_ORDER)
-    lqg = design_lqg(plant, *lqg_weights(params, plant))
-    vehicle = sys.exact_vehicle()
-    V = np.array([params.lqg.sensor_noise[s] for s in vehicle.sensors])
-    print(f"== sampled-data loop: {len(plant.states)}-state discrete LQG (Padé-{PADE_ORDER} "
-          f"design model, exact ZOH), {params.speed_kmh:g} km/h, BLAS threads "
-          f"{os.environ.get('OPENBLAS_NUM_THREADS', 'default')}")
-    for dt in (1e-3, 5e-4):
-        dlqg = discretise_controller(lqg, dt, performance=plant.performance)
-        ctl = LinearController(dlqg.Ad, dlqg.Bd, dlqg.Cd, dlqg.Dd, vehicle.sensors,
-                               vehicle.actuators, dt=dt, name=f"lqg{dlqg.n_states}")
-        try:
-            sampled_exact_rms(vehicle, sys.track, ctl, V)
-        except DesignError as exc:
-            print(f"dt = {dt * 1e3:g} ms: {exc}")
-            continue
-        peer = sampled_data_loop(plant, dlqg)
-        t_exact, exact = best_of(lambda c=ctl: sampled_exact_rms(vehicle, sys.track, c, V))
-        t_inst, inst = best_of(lambda c=ctl: sampled_exact_rms(vehicle, sys.track, c, V,
-                                                               phase=0.0))
-        t_peer, pade = best_of(peer.stationary_rms)
-        print(f"dt = {dt * 1e3:g} ms, spectral radius {exact.details['spectral_radius']:.6f},"
-              f" estimated relative error {exact.max_error:.1e}")
-        print(f"  exact delays, period-averaged     {t_exact * 1e3:8.1f} ms")
-        print(f"  exact delays, at the samples      {t_inst * 1e3:8.1f} ms")
-        print(f"  Padé-{PADE_ORDER} dlyap at the samples      {t_peer * 1e3:8.1f} ms   "
-              f"(SampledDataLoop.stationary_rms, the peer)")
-        print(f"  ratio exact / peer                {t_exact / t_peer:8.1f} x")
-        print(f"  {'output':<14}{'exact avg':>12}{'exact inst':>12}{f'Padé-{PADE_ORDER}':>12}")
-        for name in vehicle.performance + vehicle.actuators:
-            print(f"  {name:<14}{exact[name]:>12.5g}{inst[name]:>12.5g}{pade[name]:>12.5g}")
-
-
 def main() -> None:
-    sampled_section()
+    params = default_parameters()
+    sys_ = systems(load_model(), params)
+    design = design_default(params, sys_)
+    veh, trk, V = sys_.exact_vehicle(), sys_.track, design.sensor_noise
+    plant12 = design_plant(sys_, 12)
+    print(f"load average {os.getloadavg()[0]:.1f}; one BLAS thread for the timed calls")
+    with threadpool_limits(limits=1):
+        c32, _ = balanced_truncation(continuous_controller(design.lqg), 32)
+        t_ex, ex = best_of(lambda: exact_rms(veh, trk, c32, V))
+        t_pd, pd = best_of(lambda: pade_loop_rms(plant12, c32, V))
+        t_q, q = best_of(lambda: exact_rms(veh, trk, c32, V, method="quadrature"), 2)
+        print("== continuous loop, 32-state controller (aim: exact <= 50 ms)")
+        print(f"  exact delays, closed form   {t_ex * 1e3:8.1f} ms  (error estimate "
+              f"{ex.max_error:.1e})")
+        print(f"  Padé-12 Lyapunov (peer)     {t_pd * 1e3:8.1f} ms  ratio exact/peer "
+              f"{t_ex / t_pd:.2f}x")
+        print(f"  exact delays, quadrature    {t_q * 1e3:8.1f} ms  (agrees to "
+              f"{max(abs(ex[k] / q[k] - 1) for k in ex.rms if q[k] > 0):.1e})")
+        print(f"  az_center RMS: exact {ex['az_center']:.6g}, Padé-12 {pd['az_center']:.6g}")
+
+        c = design.discrete
+        dl = DiscreteLQG(c.A, c.B, c.C, c.D, c.dt, c.sensors, c.actuators, c.states, "",
+                         design.weights)
+        loop = sampled_data_loop(design.plant, dl)
+        t_s, s = best_of(lambda: sampled_exact_rms(veh, trk, c, V), 3)
+        t_l, lyap = best_of(loop.stationary_rms, 5)
+        print(f"== sampled-data loop, shipped {c.n_states}-state discrete LQG at "
+              f"{c.dt * 1e3:g} ms")
+        print(f"  exact delays, period-averaged {t_s * 1e3:8.1f} ms  (error {s.max_error:.1e})")
+        print(f"  Padé-12 dlyap at the samples  {t_l * 1e3:8.1f} ms  ratio exact/peer "
+              f"{t_s / t_l:.1f}x")
+        print(f"  az_center RMS: exact {s['az_center']:.6g}, Padé-12 instants "
+              f"{lyap['az_center']:.6g}")
+
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "flexrail", "tune"], capture_output=True,
+                          text=True)
+    t_tune = time.perf_counter() - t0
+    worst = [ln for ln in proc.stdout.splitlines() if "reduction" in ln][:2]
+    print(f"== flexrail tune on the exact plant, end to end: {t_tune:.1f} s (aim <= 120 s), "
+          f"exit {proc.returncode}")
+    for ln in worst:
+        print("  " + ln.strip())
 
 
 if __name__ == "__main__":

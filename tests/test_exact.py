@@ -94,6 +94,16 @@ def test_the_exported_default_controller_meets_every_target_on_the_exact_plant(t
     assert imp["az_front"] >= 0.0 and imp["az_rear"] >= 0.0
     assert active["u1"] <= PAPER_TABLE_IV["u1"][0] and active["u2"] <= PAPER_TABLE_IV["u2"][0]
     assert cont.is_stable and disc.is_stable
+    # the 1 ms controller on the exact plant (sampled-data, period-averaged): every target,
+    # and within one percentage point of the continuous one on the headline figures
+    sampled = exact_rms(veh, trk, disc, doc["design"]["sensor_noise"])
+    imp_d = improvement(passive, sampled.rms)
+    assert sampled.max_error <= 1e-6
+    assert imp_d["az_center"] >= 60.0 and imp_d["pitch_acc"] >= 50.0
+    assert imp_d["travel_front"] >= -10.0 and imp_d["travel_rear"] >= -10.0
+    assert imp_d["az_front"] >= 0.0 and imp_d["az_rear"] >= 0.0
+    for k in ("az_center", "pitch_acc"):
+        assert abs(imp_d[k] - imp[k]) <= 1.0, k
 
 
 def test_exogenous_lqr_split_equals_the_full_riccati_gain():

@@ -23,7 +23,8 @@ import pytest
 
 from flexrail.errors import DesignError, ParameterError
 from flexrail.params import load_parameters
-from flexrail.runtime.comparison import design, lqg_weights
+from flexrail.runtime.comparison import design
+from flexrail.runtime.design import lqg_weights
 from flexrail.runtime.exact import LinearController, TrackBlocks, Vehicle, exact_rms
 from flexrail.runtime.lqg import design_lqg
 from flexrail.runtime.model import load_model, systems

@@ -146,7 +146,18 @@ def _skyhook(params, model):
 def compare(params: Parameters, model: GeneratedModel | None = None,
             settings: Settings = Settings(),
             progress: Callable[[str], None] | None = None) -> Comparison:
-    """Design the shipped controller and evaluate it on the exact plant (module docstring)."""
+    """Design the shipped controller and evaluate it on the exact plant (module docstring).
+
+    Runs with one BLAS thread: its matrices are small (up to ~200), where threads cost
+    more than they give (the sampled evaluation: 70 ms against ~1-3 s with two threads
+    on a busy 2-core machine).
+    """
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1):
+        return _compare(params, model, settings, progress)
+
+
+def _compare(params, model, settings, progress) -> Comparison:
     from flexrail.runtime.controller import design_default
     from flexrail.runtime.design import design_plant
     timings: dict[str, float] = {}

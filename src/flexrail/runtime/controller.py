@@ -409,7 +409,7 @@ def design_from_context(ctx: Mapping[str, Any], params: Parameters) -> tuple[Pla
     The same design as :func:`flexrail.runtime.comparison.design`, on the generator's
     numbers instead of the generated module's.
     """
-    from flexrail.runtime.comparison import lqg_weights
+    from flexrail.runtime.design import lqg_weights
     from flexrail.runtime.lqg import design_lqg
     plant = plant_from_context(ctx, params.lqg.sensors)
     Q, R, V = lqg_weights(params, plant)

@@ -160,8 +160,14 @@ def tune(params: Parameters, model: GeneratedModel | None = None, maxiter: int =
     """Grid, then Nelder-Mead on the smallest margin; returns the best evaluation.
 
     ``start`` (default: ``params.lqg``) joins the grid as a candidate, so a tune never
-    returns worse than the weights it started from.
+    returns worse than the weights it started from.  One BLAS thread (small matrices).
     """
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1):
+        return _tune(params, model, maxiter, progress, start, grid)
+
+
+def _tune(params, model, maxiter, progress, start, grid) -> Evaluation:
     problem = Problem.of(params, model)
     base = start or params.lqg
     points = [vector_of(base)] + ([_grid_point(x) for x in itertools.product(*GRID)]
@@ -196,6 +202,12 @@ def front(params: Parameters, n: int, model: GeneratedModel | None = None,
     other weights maximise the az_center reduction with every other limit held (travel,
     bogie-end accelerations, forces as margins that must stay >= 0).
     """
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1):
+        return _front(params, n, model, progress, maxiter)
+
+
+def _front(params, n, model, progress, maxiter) -> list[Evaluation]:
     problem = Problem.of(params, model)
     base = params.lqg
     x0 = vector_of(base)
