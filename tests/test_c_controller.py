@@ -750,3 +750,22 @@ def test_parse_sample_time():
     for bad in (0, -1e-3, math.nan, math.inf, 0.1000001, True, None, "x", "1e-3s"):
         with pytest.raises(ParameterError):
             parse_sample_time(bad)
+
+
+def test_controller_json_in_python_control_reproduces_the_c_controller(ccontroller, tmp_path):
+    """`export-controller --json`'s discrete block, loaded as a python-control system
+    (ss(A, B, C, D, dt)), gives the C controller's forces over 1e4 steps to 1e-12."""
+    import control
+    from flexrail.cli import main
+    path = tmp_path / "c.json"
+    assert main(["export-controller", "--json", str(path)]) == 0
+    doc = json.loads(path.read_text())
+    d = doc["discrete"]
+    sysd = control.ss(d["A"], d["B"], d["C"], d["D"], d["dt"])
+    assert doc["sensors"] == list(emitted().sensors) and d["states"] == emitted().n_states
+    rng = np.random.default_rng(2027)
+    Y = rng.normal(size=(10_000, len(doc["sensors"]))) * np.array([0.45, 0.45, 2.3e-3, 2.3e-3])
+    U_c, _ = ccontroller.run(Y)
+    res = control.forced_response(sysd, T=np.arange(Y.shape[0]) * d["dt"], U=Y.T)
+    U_pc = np.asarray(res.outputs).T
+    assert np.abs(U_c - U_pc).max() <= 1e-12 * np.abs(U_pc).max()
