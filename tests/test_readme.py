@@ -28,6 +28,7 @@ README = (ROOT / "README.md").read_text()
 FENCE = re.compile(r"^( *)```(\w*)\n(.*?)^\1```", re.S | re.M)
 BASES = [ROOT, ROOT / "src" / "flexrail", ROOT / "src" / "flexrail" / "derive",
          ROOT / "src" / "flexrail" / "emit", ROOT / "src" / "flexrail" / "emit" / "fmi",
+         ROOT / "src" / "flexrail" / "runtime",
          ROOT / "generated", ROOT / "generated" / "c"]
 
 
