@@ -41,6 +41,7 @@ import math
 from functools import lru_cache
 
 import numpy as np
+from scipy.linalg import expm, solve_continuous_lyapunov
 from scipy.optimize import brentq
 
 __all__ = [
@@ -62,6 +63,8 @@ __all__ = [
     "track_state_space",
     "track_psd",
     "complete_system",
+    "wheel_delays",
+    "exact_delay_rms",
 ]
 
 #: Standard gravity (m/s^2); only used by the self-check of the static deflection.
@@ -645,3 +648,59 @@ def complete_system(p: dict, modes: int = 1, pade_order: int = 2, measurements=D
         "D": veh["D"].copy(),
         "W": trk["W"],
     }
+
+
+# ---------------------------------------------------------------------------
+# Exact wheel delays: stationary RMS from lagged covariances (no Pade, no quadrature)
+# ---------------------------------------------------------------------------
+
+
+def wheel_delays(p: dict) -> np.ndarray:
+    """zeta_1..zeta_4 of eq (17), s: wheel k meets the profile of wheel 1 that late."""
+    V, Lw, Lb = float(p["V"]), float(p["Lw"]), float(p["Lb"])
+    return np.array([0.0, 2 * Lw, 2 * Lb, 2 * Lw + 2 * Lb]) / V
+
+
+def exact_delay_rms(p: dict, modes: int = 1) -> dict:
+    """Stationary RMS of the passive vehicle's outputs with the wheel delays kept exact.
+
+    By linearity z(t) = sum_k z_k(t - zeta_k), z_k the response to z_w1 applied at wheel k
+    alone.  Stack the shaping filter and four copies of the vehicle (copy k driven by the
+    filter at wheel k): s' = F s + G gamma, with stationary covariance P
+    (F P + P F^T + W G G^T = 0).  Then E[z_k(t + d) z_l(t)] = C_k e^{F d} P C_l^T for
+    d >= 0, and E[z^2] = sum_kl E[z_k(t - zeta_k) z_l(t - zeta_l)] = sum_kl R_kl(zeta_l -
+    zeta_k).  A time-domain closed form: one Lyapunov solve and a matrix exponential per
+    pair of wheels.  Returns {output: RMS} over :data:`PERFORMANCE_OUTPUTS`.
+    """
+    veh = vehicle_state_space(p, modes)
+    V, Av = float(p["V"]), float(p["Av"])
+    a, b = V * float(p["Omega_s"]), V * float(p["Omega_c"])
+    W = math.pi * Av / (V * float(p["Omega_s"]) ** 2)
+    zeta = wheel_delays(p)
+    A, B1, B2, C2 = veh["A"], veh["B1"], veh["B2"], veh["C2"]
+    n = A.shape[0]
+    N = 2 + 4 * n
+    F = np.zeros((N, N))
+    F[:2, :2] = [[0.0, 1.0], [-a * b, -(a + b)]]
+    G = np.zeros((N, 1))
+    G[1, 0] = a * b
+    C = []
+    for k in range(4):
+        blk = slice(2 + k * n, 2 + (k + 1) * n)
+        F[blk, blk] = A
+        F[blk, 0] = B2[:, k]      # z_w = filter state 1
+        F[blk, 1] = B1[:, k]      # z_w' = filter state 2 (gamma does not reach it directly)
+        Ck = np.zeros((C2.shape[0], N))
+        Ck[:, blk] = C2
+        C.append(Ck)
+    P = solve_continuous_lyapunov(F, -W * (G @ G.T))
+    var = np.zeros(C2.shape[0])
+    for k in range(4):
+        for l in range(4):
+            lag = zeta[l] - zeta[k]
+            if lag >= 0:
+                R = C[k] @ expm(F * lag) @ P @ C[l].T
+            else:
+                R = (C[l] @ expm(-F * lag) @ P @ C[k].T).T
+            var += np.diag(R)
+    return dict(zip(PERFORMANCE_OUTPUTS, np.sqrt(var)))

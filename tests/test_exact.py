@@ -35,15 +35,15 @@ def test_closed_form_and_quadrature_agree_to_1e_6_passive_and_controlled():
             assert a.error[k] <= 1e-6 and b.error[k] <= 1e-6, k
 
 
-def test_passive_exact_rms_equals_the_independent_track_report_quadrature():
-    """runtime/delays.py integrates the passive vehicle's spectrum its own way (formulas of
-    the spectrum written out, lagged-covariance checks in test_delays)."""
-    from flexrail.runtime import delays
+def test_passive_exact_rms_equals_the_reference_lagged_covariance_closed_form():
+    """tests/reference.py computes the passive exact-delay RMS from its own vehicle and
+    filter, by lagged state covariances of four vehicle copies (no code shared)."""
+    import reference
     params, model, sys, d = setup()
     ours = exact_rms(sys.exact_vehicle(), sys.track).rms
-    ref = delays.exact_rms(sys.vehicle, sys.values, sys.performance)
+    ref = reference.exact_delay_rms(sys.values)
     for k in sys.performance:
-        assert ours[k] == pytest.approx(ref[k].rms, rel=1e-8), k
+        assert ours[k] == pytest.approx(ref[k], rel=1e-8), k
 
 
 def test_pade_plants_converge_to_the_exact_figures_as_the_order_grows():

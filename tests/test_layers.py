@@ -27,10 +27,9 @@ def test_runtime_and_generated_module_do_not_import_sympy():
         "from flexrail.generated import flexrail_model\n"
         "from flexrail.params import load_parameters\n"
         "from flexrail.runtime.model import load_model, systems\n"
-        "systems(load_model(), load_parameters())\n")
-    if (ROOT / "src" / "flexrail" / "runtime" / "delays.py").exists():
-        code += ("import flexrail.runtime.delays as d\n"
-                 "d.track_report(load_parameters(), max_order=3)\n")
+        "systems(load_model(), load_parameters())\n"
+        "from flexrail.runtime.track_report import track_report\n"
+        "track_report(load_parameters(), max_order=3)\n")
     mods = _modules_after(code)
     assert "sympy" not in mods and "mpmath" not in mods
 

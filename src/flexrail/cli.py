@@ -76,6 +76,8 @@ def _parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser("track-report", help="wheel delays and the cost of the Padé delays")
     _add_params(rep)
+    rep.add_argument("--model", metavar="DIR", help="model folder from `flexrail generate` "
+                     "(default: the built-in model)")
 
     exp = sub.add_parser("export-controller",
                          help="the discrete LQG controller as C99 (NAME_lqg.h, .c)")
@@ -230,8 +232,9 @@ def cmd_run(args) -> int:
 
 def cmd_track_report(args) -> int:
     params = _load(args)
-    from flexrail.runtime.delays import format_track_report, track_report
-    print(format_track_report(track_report(params)))
+    from flexrail.runtime.model import load_model
+    from flexrail.runtime.track_report import format_track_report, track_report
+    print(format_track_report(track_report(params, load_model(args.model))))
     return 0
 
 
