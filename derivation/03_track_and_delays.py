@@ -21,8 +21,10 @@
 #    phase error of orders 1–6 over frequency.
 #
 # Every step calls `flexrail.derive.track` (SymPy) and asserts what it shows; the
-# numbers at the end come from the numeric runtime (`flexrail.runtime.delays`), which
-# never imports SymPy.  Figures go to `$FLEXRAIL_FIGURES` (default: a temporary folder).
+# numbers at the end come from the numeric runtime, which never imports SymPy and only
+# composes the generated track blocks (`track_blocks`, `PADE_COEFFICIENTS`):
+# `flexrail.runtime.blocks` (Padé models of any order) and
+# `flexrail.runtime.track_report`.  Figures go to `$FLEXRAIL_FIGURES` (default: a temporary folder).
 # Run as `python derivation/03_track_and_delays.py`.
 
 # %%
@@ -45,7 +47,11 @@ from flexrail.derive.symbols import Av, Lb, Lw, Omega_c, Omega_s, V, s  # noqa: 
 from flexrail.derive.vehicle import VehicleModel  # noqa: E402
 from flexrail.generated import flexrail_model  # noqa: E402
 from flexrail.params import load_parameters  # noqa: E402
-from flexrail.runtime import delays  # noqa: E402
+from flexrail.runtime import blocks  # noqa: E402
+from flexrail.runtime.comparison import bending_frequency  # noqa: E402
+from flexrail.runtime.model import load_model, systems  # noqa: E402
+from flexrail.runtime.track_report import (format_track_report, pade_phase_error,  # noqa: E402
+                                           track_report)
 
 FIGURES = Path(os.environ.get("FLEXRAIL_FIGURES") or tempfile.mkdtemp(prefix="flexrail-03-"))
 FIGURES.mkdir(parents=True, exist_ok=True)
@@ -189,7 +195,8 @@ assert tm.Cw[0, :] == sp.Matrix([[1] + [0] * 7])
 # (19) couples them to the vehicle (16):
 # Ã = [[A, B₁C_wA_w + B₂C_w], [0, A_w]], B̃₁ = [B₁C_wB_w; B_w], B̃₂ = [B₃; 0].
 # Evaluated at the default parameters it must equal both the generated
-# `complete_system` and the runtime's numeric assembly (the same cascade of all-pass sections).
+# `complete_system` and the runtime's composition of the generated blocks
+# (`blocks.complete_system`, the same cascade of all-pass sections).
 
 # %%
 vm = VehicleModel(1)
@@ -201,22 +208,24 @@ params = load_parameters()
 values = params.symbol_values()
 subs = {sp.Symbol(k, positive=True): v for k, v in values.items()}
 defs = {sym: expr.xreplace(subs) for sym, expr in vm.shape_definitions}
-vehicle = flexrail_model.state_space(values)
+runtime = systems(load_model(), params)       # the checked loader, at these parameters
+vehicle = runtime.vehicle
 generated = flexrail_model.complete_system(values)
-assembled = delays.assemble_complete_system(vehicle, values, 2, form="cascade")
+assembled = blocks.complete_system(vehicle, runtime.track, 2)
 for key in ("A", "B1", "B2", "C2"):
     M = np.array(combined_sym[key].xreplace(defs).xreplace(subs).evalf(), dtype=float)
     scale = np.abs(M).max()
     assert np.allclose(M, generated[key], rtol=1e-10, atol=1e-12 * scale), key
     assert np.allclose(M, assembled[key], rtol=1e-10, atol=1e-12 * scale), key
 assert math.isclose(float(tm.W.xreplace(subs)), generated["W"], rel_tol=1e-14)
-print("(19) symbolic = generated = numeric assembly at the default parameters")
+assert math.isclose(float(tm.W.xreplace(subs)), runtime.track.W, rel_tol=1e-14)
+print("(19) symbolic = generated = composed from the generated blocks at the default parameters")
 
 # %% [markdown]
 # ## 5. What it costs
 #
 # **Filter PSD against the target** at the default speed (300 km/h): the derived W and H,
-# evaluated, against S_t.
+# evaluated, and the generated track blocks (`TrackBlocks.psd`), against S_t.
 
 # %%
 St_num = sp.lambdify(omega, St.xreplace(subs), "numpy")
@@ -224,7 +233,7 @@ filt_num = sp.lambdify(omega, (f.W / sp.pi * H_jw * H_mjw).xreplace(subs), "nump
 w = np.logspace(-1, 3, 400)
 target, filtered = St_num(w), np.real(filt_num(w))
 assert np.allclose(filtered, target, rtol=1e-12)
-assert np.allclose(delays.temporal_psd(values, w), target, rtol=1e-13)
+assert np.allclose(runtime.track.psd(w), target, rtol=1e-12)
 
 fig, ax = plt.subplots(figsize=(6.4, 4.0))
 ax.loglog(w / (2 * np.pi), target, lw=3, alpha=0.4, label="target $S_t(\\omega)=S(\\omega/V)/V$")
@@ -240,12 +249,13 @@ plt.close(fig)
 
 # %% [markdown]
 # **Padé phase error** against the exact phase −ωζ for orders 1–6 and the three delays,
-# from the derived approximants; the runtime's `pade_phase_error` (which uses
-# `control.pade`) must agree.  The dashed line is the first bending frequency.
+# from the derived approximants; the runtime's `pade_phase_error` (the Padé delay it
+# composes from the generated coefficients) must agree.  The dashed line is the first
+# bending frequency.
 
 # %%
 taus = [float(z.xreplace(subs)) for z in zeta[1:]]
-f_bend = delays.bending_frequency(vehicle, flexrail_model.STATES)
+f_bend = bending_frequency(runtime)
 fw = np.linspace(0.0, 15.0, 1501)
 fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), sharey=True)
 for ax, k, tau_k in zip(axes, (2, 3, 4), taus):
@@ -253,8 +263,8 @@ for ax, k, tau_k in zip(axes, (2, 3, 4), taus):
         P = sp.lambdify(s, track.pade_transfer_function(n, sp.Float(tau_k)), "numpy")
         err = np.angle(P(2j * np.pi * fw)) + 2 * np.pi * fw * tau_k
         err_deg = np.degrees(np.angle(np.exp(1j * err)))
-        runtime = delays.pade_phase_error(tau_k, n, 2 * np.pi * fw)
-        assert np.allclose((err_deg - runtime + 180) % 360 - 180, 0.0, atol=1e-8), (k, n)
+        composed = pade_phase_error(runtime.track, tau_k, n, 2 * np.pi * fw)
+        assert np.allclose((err_deg - composed + 180) % 360 - 180, 0.0, atol=1e-8), (k, n)
         jumps = np.flatnonzero(np.abs(np.diff(err_deg)) > 180.0) + 1   # break at the wraps
         ax.plot(np.insert(fw, jumps, np.nan), np.insert(err_deg, jumps, np.nan),
                 label=f"n = {n}")
@@ -271,11 +281,12 @@ plt.close(fig)
 # %% [markdown]
 # At 300 km/h the short delay ζ₂ = 30 ms is harmless, but ζ₃, ζ₄ ≈ 0.2 s put the bending
 # frequency at ωζ ≈ 11–13 rad, far beyond what low orders reproduce.  The runtime's
-# `track_report` compares the Padé-Lyapunov RMS with the exact-delay RMS (quadrature):
+# `track_report` compares the Padé-Lyapunov RMS with the exact-delay RMS
+# (`flexrail.runtime.exact.exact_rms`, a closed form from lagged covariances):
 
 # %%
-report = delays.track_report(params)
-print(delays.format_track_report(report))
+report = track_report(params)
+print(format_track_report(report))
 assert report.generated_check < 1e-9
 assert report.required_order is not None and report.required_order > params.pade_order
 print(f"\nfigures written to {FIGURES}")

@@ -322,7 +322,7 @@ def test_exact_delay_evaluation_follows_the_generators_filter(changed_model, met
     got = exact_rms(sys.exact_vehicle(), sys.track, method=method).rms
     exact = reference.exact_delay_rms(rougher)
     for o in OUTPUTS:
-        assert got[o] == pytest.approx(exact[o], rel=1e-7), o
+        assert got[o] == pytest.approx(exact[o], rel=1e-8), o
 
 
 def test_run_figures_follow_the_generators_filter(changed_model):
