@@ -375,6 +375,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         _error(f"error: {describe_os_error(exc)}")
         return 2
     except KeyboardInterrupt:
+        import signal
+        signal.signal(signal.SIGINT, signal.SIG_IGN)    # one Ctrl-C, one line: no second
         _error("interrupted")
         return 130
 
