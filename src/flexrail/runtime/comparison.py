@@ -115,18 +115,17 @@ def bending_frequency(sys: VehicleSystems) -> float:
 def pade_loop_rms(plant, controller: LinearController | None, V) -> dict[str, float]:
     """Stationary RMS of [z; u] of ``controller`` on a Padé complete system (a Lyapunov
     equation: the figure the paper's design model gives)."""
-    n, m = plant.A.shape[0], plant.Bu.shape[1]
     if controller is None:
         res = stationary_rms(plant.passive_system(), plant.W)
         return {k: res[k] for k in plant.performance + plant.control_inputs}
-    c = controller
-    nc, q, r = c.n_states, plant.Bw.shape[1], plant.C1.shape[0]
-    A = np.block([[plant.A, plant.Bu @ c.C], [c.B @ plant.C1, c.A + c.B @ plant.D1 @ c.C]])
-    B = np.block([[plant.Bw, np.zeros((n, r))], [np.zeros((nc, q)), c.B]])
-    C = np.block([[plant.C2, plant.D @ c.C], [np.zeros((m, n)), c.C]])
+    from flexrail.runtime.loops import feedback
+    f = feedback(plant.A, plant.Bw, plant.Bu, plant.C1, plant.D1, plant.C2, plant.D,
+                 controller)
+    q, r = plant.Bw.shape[1], plant.C1.shape[0]
     W = np.block([[np.asarray(plant.W), np.zeros((q, r))],
                   [np.zeros((r, q)), np.diag([V[s] for s in plant.measurements])]])
-    res = stationary_rms((A, B, C, np.zeros((C.shape[0], q + r))), W)
+    res = stationary_rms((f.A, np.hstack([f.B_ext, f.B_noise]), f.C,
+                          np.zeros((f.C.shape[0], q + r))), W)
     names = plant.performance + plant.control_inputs
     return {k: res[f"y[{i}]"] for i, k in enumerate(names)}
 

@@ -286,30 +286,19 @@ def close_loop(vehicle: Vehicle, controller: LinearController | None) -> Continu
     The controller must be strictly proper (D = 0): white sensor noise fed through to a
     force would have infinite variance.
     """
+    from flexrail.runtime.loops import feedback
     v = vehicle
-    m = len(v.actuators)
     outputs = v.performance + v.actuators
-    if controller is None:
-        n = v.A.shape[0]
-        return ContinuousLoop(v.A, v.B1, v.B2, np.zeros((n, len(v.sensors))),
-                              np.vstack([v.C2, np.zeros((m, n))]), outputs, v.sensors)
     c = controller
-    if c.is_discrete:
+    if c is not None and c.is_discrete:
         raise ParameterError("controller", c.name, "a continuous controller (dt None); use "
                              "flexrail.runtime.sampled for a discrete one")
-    if c.sensors != v.sensors or c.actuators != v.actuators:
+    if c is not None and (c.sensors != v.sensors or c.actuators != v.actuators):
         raise ParameterError("controller", c.name,
                              f"sensors {list(c.sensors)} and actuators {list(c.actuators)} "
                              f"must be the vehicle's {list(v.sensors)}, {list(v.actuators)}")
-    if np.any(c.D):
-        raise DesignError(f"controller {c.name} feeds the sensor noise through to the forces "
-                          f"(D != 0): their RMS would be infinite")
-    n, nc = v.A.shape[0], c.n_states
-    A = np.block([[v.A, v.B3 @ c.C], [c.B @ v.C1, c.A + c.B @ v.D1 @ c.C]])
-    z = np.zeros((nc, 4))
-    C = np.block([[v.C2, v.D @ c.C], [np.zeros((m, n)), c.C]])
-    return ContinuousLoop(A, np.vstack([v.B1, z]), np.vstack([v.B2, z]),
-                          np.vstack([np.zeros((n, len(v.sensors))), c.B]), C, outputs,
+    f = feedback(v.A, np.hstack([v.B1, v.B2]), v.B3, v.C1, v.D1, v.C2, v.D, c)
+    return ContinuousLoop(f.A, f.B_ext[:, :4], f.B_ext[:, 4:], f.B_noise, f.C, outputs,
                           v.sensors)
 
 

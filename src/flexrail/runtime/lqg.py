@@ -402,12 +402,15 @@ def closed_loop(plant: Plant, design: LQGDesign) -> "control.StateSpace":
     The sensor noise inputs are named ``theta_<measurement>``; their intensity
     together with gamma's is ``design.noise_intensity``.
     """
-    A, Bu, K, L, C1 = plant.A, plant.Bu, design.K, design.L, plant.C1
-    n, q, r = A.shape[0], plant.Bw.shape[1], C1.shape[0]
-    m, p = Bu.shape[1], plant.C2.shape[0]
-    Acl = np.block([[A, -Bu @ K], [L @ C1, A - Bu @ K - L @ C1]])
-    Bcl = np.block([[plant.Bw, np.zeros((n, r))], [np.zeros((n, q)), L]])
-    Ccl = np.block([[plant.C2, -plant.D @ K], [np.zeros((m, n)), -K]])
+    from flexrail.runtime.exact import LinearController
+    from flexrail.runtime.loops import feedback
+    ctrl = LinearController(design.Ac, design.Bc, -design.K,
+                            np.zeros((design.K.shape[0], design.Bc.shape[1])),
+                            plant.measurements, plant.control_inputs)
+    f = feedback(plant.A, plant.Bw, plant.Bu, plant.C1, plant.D1, plant.C2, plant.D, ctrl)
+    Acl, Bcl, Ccl = f.A, np.hstack([f.B_ext, f.B_noise]), f.C
+    q, r = plant.Bw.shape[1], plant.C1.shape[0]
+    p, m = plant.C2.shape[0], plant.Bu.shape[1]
     import control
     return control.StateSpace(
         Acl, Bcl, Ccl, np.zeros((p + m, q + r)),
