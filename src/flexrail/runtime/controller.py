@@ -390,11 +390,8 @@ def plant_from_context(ctx: Mapping[str, Any], sensors: Sequence[str] | None = N
     performance = tuple(comb["outputs"]["C2"])
     measured = tuple(comb["outputs"]["C1"])
     if sensors is not None and tuple(sensors) != measured:
-        for s in sensors:
-            if s not in performance:
-                raise ParameterError("lqg.sensors", s, f"one of {', '.join(performance)}")
-        rows = [performance.index(s) for s in sensors]
-        mats["C1"], mats["D1"] = mats["C2"][rows], mats["D"][rows]
+        from flexrail.runtime.model import select_sensors
+        mats = select_sensors(mats, performance, sensors)
         measured = tuple(sensors)
     return Plant(A=mats["A"], Bw=mats["B1"], Bu=mats["B2"], C1=mats["C1"], D1=mats["D1"],
                  C2=mats["C2"], D=mats["D"], W=np.array([[float(ctx["noise_intensity"])]]),

@@ -74,13 +74,13 @@ def design_plant(sys: VehicleSystems, order: int) -> Plant:
     """The complete system (19) with Padé order ``order``: the LQG's design model."""
     c = complete_system(sys.vehicle, sys.track, order)
     sensors, perf = tuple(sys.sensors), tuple(sys.performance)
-    rows = [perf.index(s) for s in sensors]
     nw = c["A"].shape[0] - len(sys.states)
     states = tuple(sys.states) + ("zw1", "zw1_dot") + tuple(
         f"d{k}_{i}" for k in (2, 3, 4) for i in range(1, order + 1))
     if len(states) != len(sys.states) + nw:  # pragma: no cover - a property of blocks
         raise DesignError("the design model's track states do not match its order")
-    return Plant(A=c["A"], Bw=c["B1"], Bu=c["B2"], C1=c["C2"][rows], D1=c["D"][rows],
+    # C1, D1 are the vehicle's, whose sensors systems() selected (model.select_sensors)
+    return Plant(A=c["A"], Bw=c["B1"], Bu=c["B2"], C1=c["C1"], D1=c["D1"],
                  C2=c["C2"], D=c["D"], W=np.array([[float(c["W"])]]), states=states,
                  noise_inputs=("gamma",), control_inputs=tuple(sys.actuators),
                  measurements=sensors, performance=perf)

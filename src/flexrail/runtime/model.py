@@ -259,6 +259,20 @@ def _finite(mats: dict[str, Any], what: str, model: GeneratedModel,
                          f"{recorded[name]!r}")
 
 
+def select_sensors(matrices: dict, performance, sensors) -> dict:
+    """The one place sensors are selected: C1, D1 as the rows of C2, D (which hold the
+    whole signal catalogue) for ``sensors``; a copy of ``matrices``, others unchanged."""
+    performance = tuple(performance)
+    for s in sensors:
+        if s not in performance:
+            raise ParameterError("lqg.sensors", s, f"one of {', '.join(performance)}")
+    rows = [performance.index(s) for s in sensors]
+    out = dict(matrices)
+    out["C1"] = np.array(matrices["C2"], dtype=float)[rows]
+    out["D1"] = np.array(matrices["D"], dtype=float)[rows]
+    return out
+
+
 def systems(model: GeneratedModel, params: Parameters) -> VehicleSystems:
     """Evaluate the model's parametric module at ``params`` (no regeneration, no SymPy)."""
     for name, want, have in (("modes", params.modes, model.n_modes),
@@ -279,9 +293,8 @@ def systems(model: GeneratedModel, params: Parameters) -> VehicleSystems:
     if sensors != tuple(doc["outputs"]["C1"]):
         # every sensor is a signal of the catalogue, and C2 holds the whole catalogue:
         # another choice of sensors needs no regeneration
-        rows = [performance.index(s) for s in sensors]
-        for mats in (veh, comb):
-            mats["C1"], mats["D1"] = mats["C2"][rows].copy(), mats["D"][rows].copy()
+        veh = select_sensors(veh, performance, sensors)
+        comb = select_sensors(comb, performance, sensors)
     from flexrail.runtime.exact import TrackBlocks
     return VehicleSystems(
         vehicle=veh, combined=comb, states=tuple(doc["states"]),

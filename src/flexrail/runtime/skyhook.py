@@ -210,10 +210,8 @@ def modal_geometry(sys: VehicleSystems, sensors=SENSORS) -> ModalGeometry:
 
 def skyhook_vehicle(sys: VehicleSystems, sensors=SENSORS) -> Vehicle:
     """The exact-plant vehicle of ``sys`` measured by ``sensors`` (rows of C2 / D)."""
-    perf = list(sys.performance)
-    rows = [perf.index(s) for s in sensors]
-    mats = dict(sys.vehicle)
-    mats["C1"], mats["D1"] = sys.vehicle["C2"][rows], sys.vehicle["D"][rows]
+    from flexrail.runtime.model import select_sensors
+    mats = select_sensors(sys.vehicle, sys.performance, sensors)
     return Vehicle.of(mats, sys.states, sensors, sys.performance, sys.actuators)
 
 
