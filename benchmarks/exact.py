@@ -18,6 +18,12 @@
 
 from __future__ import annotations
 
+import os as _os
+import sys as _sys
+
+_sys.path.insert(0, _os.path.dirname(_os.path.abspath(__file__)))
+from timing import best_of  # noqa: E402
+
 import os
 import subprocess
 import sys
@@ -34,13 +40,6 @@ from flexrail.runtime.model import load_model, systems
 from flexrail.runtime.sampled import sampled_exact_rms
 
 
-def best_of(fn, repeat=7):
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
 
 
 def main() -> None:

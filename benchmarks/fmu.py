@@ -18,6 +18,12 @@ Each is the best of a few runs; the ratios are printed.
 
 from __future__ import annotations
 
+import os as _os
+import sys as _sys
+
+_sys.path.insert(0, _os.path.dirname(_os.path.abspath(__file__)))
+from timing import best_of  # noqa: E402
+
 import argparse
 import math
 import subprocess
@@ -71,13 +77,6 @@ int main(int argc, char **argv)
 """
 
 
-def best_of(fn, repeat=3):
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
 
 
 def main() -> None:

@@ -10,6 +10,12 @@ Lyapunov RMS against the simulation-based RMS, with the time of each.
 
 from __future__ import annotations
 
+import os as _os
+import sys as _sys
+
+_sys.path.insert(0, _os.path.dirname(_os.path.abspath(__file__)))
+from timing import best_of  # noqa: E402
+
 import time
 
 import control
@@ -23,13 +29,6 @@ from flexrail.runtime.simulate import (_white_noise, simulate, simulation_rms,
                                        stationary_rms, zoh_response)
 
 
-def best_of(fn, repeat=3):
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
 
 
 def main() -> None:

@@ -12,6 +12,12 @@
 
 from __future__ import annotations
 
+import os as _os
+import sys as _sys
+
+_sys.path.insert(0, _os.path.dirname(_os.path.abspath(__file__)))
+from timing import best_of  # noqa: E402
+
 import time
 
 from threadpoolctl import threadpool_limits
@@ -23,13 +29,6 @@ from flexrail.runtime.skyhook import (evaluate_skyhook, format_result, skyhook_c
                                       skyhook_noise, skyhook_vehicle, tune_skyhook)
 
 
-def best_of(fn, repeat=5):
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
 
 
 def main() -> None:
