@@ -131,7 +131,7 @@ def _check_stable(which: str, Acl: np.ndarray) -> None:
                           f"(closed-loop pole at s = {poles[np.argmax(poles.real)]:.6g})")
 
 
-def lqr_gain(A, Bu, C2, D, Q, R) -> tuple[np.ndarray, np.ndarray]:
+def lqr_gain(A, Bu, C2, D, Q, R, names=None) -> tuple[np.ndarray, np.ndarray]:
     """Regulator gain for the output-weighted cost of eq. (22).
 
     Minimises :math:`J = \\int_0^\\infty z^T Q z + u^T R u \\, dt` with
@@ -153,6 +153,8 @@ def lqr_gain(A, Bu, C2, D, Q, R) -> tuple[np.ndarray, np.ndarray]:
     D : (p, m) array_like
     Q : (p, p) array_like, symmetric positive semidefinite
     R : (m, m) array_like, symmetric positive definite
+    names : sequence of str, optional
+        State names, to name the mode a failed stabilisability test is about.
 
     Returns
     -------
@@ -177,14 +179,14 @@ def lqr_gain(A, Bu, C2, D, Q, R) -> tuple[np.ndarray, np.ndarray]:
     R = _symmetric("R", _matrix("R", R, m, m, " (actuators)"), definite=True)
     Qx, N = C2.T @ Q @ C2, C2.T @ Q @ D
     Rx = _symmetric("Rx = R + D' Q D", R + D.T @ Q @ D, definite=True)
-    _check_pbh(A, Bu)
+    _check_pbh(A, Bu, names)
     P = _solve_are("regulator", A, Bu, 0.5 * (Qx + Qx.T), Rx, N)
     K = np.linalg.solve(Rx, Bu.T @ P + N.T)
     _check_stable("regulator", A - Bu @ K)
     return K, P
 
 
-def kalman_gain(A, Bw, C1, W, V) -> tuple[np.ndarray, np.ndarray]:
+def kalman_gain(A, Bw, C1, W, V, names=None) -> tuple[np.ndarray, np.ndarray]:
     """Kalman filter gain of eq. (20), from the dual Riccati equation.
 
     .. math::
@@ -202,6 +204,8 @@ def kalman_gain(A, Bw, C1, W, V) -> tuple[np.ndarray, np.ndarray]:
     C1 : (r, n) array_like
     W : (q, q) array_like or float, process noise intensity, symmetric PSD
     V : (r, r) array_like, sensor noise intensity, symmetric positive definite
+    names : sequence of str, optional
+        State names, to name the mode a failed detectability test is about.
 
     Returns
     -------
@@ -215,7 +219,7 @@ def kalman_gain(A, Bw, C1, W, V) -> tuple[np.ndarray, np.ndarray]:
     q, r = Bw.shape[1], C1.shape[0]
     W = _symmetric("W", _matrix("W", W, q, q, " (noise inputs)"), definite=False)
     V = _symmetric("V", _matrix("V", V, r, r, " (sensors)"), definite=True)
-    _check_pbh(A, C1, dual=True)
+    _check_pbh(A, C1, names, dual=True)
     G = Bw @ W @ Bw.T
     S = _solve_are("estimator", A.T, C1.T, 0.5 * (G + G.T), V)
     L = np.linalg.solve(V, C1 @ S).T
@@ -371,10 +375,8 @@ def design_lqg(plant: Plant, Q, R, rho) -> LQGDesign:
                                 f"output, {', '.join(plant.performance)})"), definite=False)
     R = _symmetric("R", _matrix("R", R, m, m, f" (one row and column per actuator, "
                                 f"{', '.join(plant.control_inputs)})"), definite=True)
-    _check_pbh(plant.A, plant.Bu, plant.states)
-    _check_pbh(plant.A, plant.C1, plant.states, dual=True)
-    K, P = lqr_gain(plant.A, plant.Bu, plant.C2, plant.D, Q, R)
-    L, S = kalman_gain(plant.A, plant.Bw, plant.C1, plant.W, V)
+    K, P = lqr_gain(plant.A, plant.Bu, plant.C2, plant.D, Q, R, plant.states)
+    L, S = kalman_gain(plant.A, plant.Bw, plant.C1, plant.W, V, plant.states)
     A, Bu = plant.A, plant.Bu
     return LQGDesign(K=K, L=L, P=P, S=S, Q=Q, R=R, V=V, W=np.array(plant.W),
                      Ac=A - Bu @ K - L @ (plant.C1 - plant.D1 @ K), Bc=L,
