@@ -7,6 +7,7 @@ Thin: parse, call, print.  A user mistake prints one line and exits with status 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -64,6 +65,7 @@ def _parser() -> argparse.ArgumentParser:
                      "(default: the built-in model)")
     exp.add_argument("--out", default="controller", metavar="DIR",
                      help="output folder (default: ./controller)")
+    _sweep_parser(sub)
     return parser
 
 
@@ -197,8 +199,56 @@ def cmd_tune(args) -> int:
     return 0 if ev.worst > 0 else 1
 
 
+def _sweep_parser(sub) -> None:
+    sw = sub.add_parser("sweep", help="operating envelope and robustness on the exact-delay "
+                        "plant (a TOML spec of axes and Monte Carlo)")
+    sw.add_argument("spec", metavar="SPEC.toml", help="the sweep specification")
+    engine = sw.add_mutually_exclusive_group()
+    engine.add_argument("--jobs", type=int, metavar="N",
+                        help="local worker processes (default: all cores)")
+    engine.add_argument("--dask", metavar="ADDRESS",
+                        help="a Dask scheduler address, or 'local' for a LocalCluster "
+                             "(needs pip install \"flexrail[sweep]\")")
+    sw.add_argument("--workers", type=int, metavar="N",
+                    help="with --dask local: the number of workers (default: all cores)")
+    sw.add_argument("--out", default="sweep", metavar="DIR",
+                    help="results folder (default: ./sweep)")
+    sw.add_argument("--resume", action="store_true",
+                    help="finish an interrupted sweep in DIR, skipping its finished points")
+    sw.add_argument("--model", metavar="DIR", help="model folder (default: built-in)")
+    sw.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def cmd_sweep(args) -> int:
+    from flexrail.params import load_sweep_spec
+    spec = load_sweep_spec(args.spec)
+    from flexrail.runtime.sweep_run import plan, run_sweep
+    if args.jobs is not None and args.jobs < 1:
+        from flexrail.errors import ParameterError
+        raise ParameterError("--jobs", args.jobs, "must be an integer >= 1")
+    if args.dask is not None:
+        from flexrail.runtime.sweep_run import DASK_HINT
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise FlexrailError(DASK_HINT) from None
+    p = plan(spec, args.model)
+    _progress(f"{len(p.points)} points ({p.context.fixed_label}), spec hash {spec.hash}")
+    res = run_sweep(p, args.out, jobs=args.jobs or args.workers, dask=args.dask,
+                    resume=args.resume, progress=not args.no_progress,
+                    write_figures=not args.no_figures, log=_progress)
+    from flexrail.runtime.sweep_run import summary
+    print(summary(p, res.rows))
+    rate = res.computed / res.seconds if res.seconds > 0 else math.inf
+    print(f"{res.computed} points computed, {res.skipped} already done; "
+          f"{res.seconds:.1f} s ({rate:.1f} points/s, {res.engine}); results in {args.out}/")
+    return 0
+
+
 COMMANDS = {"generate": cmd_generate, "run": cmd_run, "tune": cmd_tune,
-            "track-report": cmd_track_report, "export-controller": cmd_export_controller}
+            "track-report": cmd_track_report, "export-controller": cmd_export_controller,
+            "sweep": cmd_sweep}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -209,6 +259,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FlexrailError as exc:
         print(f"flexrail: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("flexrail: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -18,7 +18,8 @@ from flexrail.errors import ParameterError
 if TYPE_CHECKING:  # imported where used: python-control and scipy.signal load slowly
     import control
 
-__all__ = ["ComfortIndices", "comfort_from_psd", "iso2631_weighted_rms_from_psd",
+__all__ = ["WEIGHTINGS", "weighting_sections", "weighting_magnitude", "weighting_statespace",
+           "wb_magnitude", "ComfortIndices", "comfort_from_psd", "iso2631_weighted_rms_from_psd",
            "iso2631_weighted_rms_from_signal", "sperling_weighting", "sperling_wz_from_psd",
            "sperling_wz_from_signal", "wk_magnitude", "wk_transfer_function"]
 
@@ -31,18 +32,79 @@ _SETTLE_DECADES = 3.0                       # discard the transient until decaye
 _CM_PER_M = 100.0                           # Sperling's formula takes a in cm/s^2
 
 
-def _wk_sections() -> list[tuple[np.ndarray, np.ndarray]]:
-    """Wk as four (num, den) pairs of polynomials in s (rad/s), descending powers."""
-    w1, w2, w3, w4, w5, w6 = (2.0 * math.pi * f for f in
-                              (_WK_F1, _WK_F2, _WK_F3, _WK_F4, _WK_F5, _WK_F6))
+# Wb parameters, ISO 2631-4:2001 Table A.1 and EN 12299 (ISO 8041 gives Q1 exactly): the
+# weighting of vertical acceleration for comfort in fixed-guideway (railway) vehicles.
+_WB = {"f1": 0.4, "f2": 100.0, "f3": 16.0, "f4": 16.0, "Q4": 0.55, "f5": 2.5, "Q5": 0.9,
+       "f6": 4.0, "Q6": 0.95, "K": 1.024}
+_WK = {"f1": _WK_F1, "f2": _WK_F2, "f3": _WK_F3, "f4": _WK_F4, "Q4": _WK_Q4, "f5": _WK_F5,
+       "Q5": _WK_Q5, "f6": _WK_F6, "Q6": _WK_Q6, "K": _WK_GAIN}
+WEIGHTINGS = {"Wk": _WK, "Wb": _WB}
+
+
+def weighting_sections(name: str = "Wk") -> list[tuple[np.ndarray, np.ndarray]]:
+    """A weighting of ISO 2631 / ISO 8041 (``"Wk"`` or ``"Wb"``) as four (num, den)
+    pairs of polynomials in s (rad/s), descending powers: band limits (Butterworth,
+    Q1 = Q2 = 1/sqrt(2)), acceleration-velocity transition, upward step, gain K."""
+    if name not in WEIGHTINGS:
+        raise ParameterError("weighting", name, f"must be one of {', '.join(WEIGHTINGS)}")
+    p = WEIGHTINGS[name]
+    w1, w2, w3, w4, w5, w6 = (2.0 * math.pi * p[k] for k in ("f1", "f2", "f3", "f4", "f5",
+                                                               "f6"))
     q = 1.0 / math.sqrt(2.0)
     return [
-        (np.array([1.0, 0.0, 0.0]), np.array([1.0, w1 / q, w1 * w1])),                   # H_h
-        (np.array([w2 * w2]), np.array([1.0, w2 / q, w2 * w2])),                         # H_l
-        (np.array([1.0 / w3, 1.0]), np.array([1.0 / w4**2, 1.0 / (_WK_Q4 * w4), 1.0])),  # H_t
-        (_WK_GAIN * np.array([1.0, w5 / _WK_Q5, w5 * w5]),                               # K H_s
-         np.array([1.0, w6 / _WK_Q6, w6 * w6])),
+        (np.array([1.0, 0.0, 0.0]), np.array([1.0, w1 / q, w1 * w1])),                    # H_h
+        (np.array([w2 * w2]), np.array([1.0, w2 / q, w2 * w2])),                          # H_l
+        (np.array([1.0 / w3, 1.0]), np.array([1.0 / w4**2, 1.0 / (p["Q4"] * w4), 1.0])),  # H_t
+        (p["K"] * np.array([1.0, w5 / p["Q5"], w5 * w5]),                                 # K H_s
+         np.array([1.0, w6 / p["Q6"], w6 * w6])),
     ]
+
+
+def _wk_sections() -> list[tuple[np.ndarray, np.ndarray]]:
+    """Wk as four (num, den) pairs of polynomials in s (rad/s), descending powers."""
+    return weighting_sections("Wk")
+
+
+def weighting_magnitude(f_hz: np.ndarray, name: str = "Wk") -> np.ndarray:
+    """Weighting factor :math:`|W(j2\pi f)|` of ``"Wk"`` or ``"Wb"``, section by section."""
+    s = 2j * math.pi * _check_freq("f_hz", f_hz)
+    h = np.ones_like(s)
+    for num, den in weighting_sections(name):
+        h = h * np.polyval(num, s) / np.polyval(den, s)
+    return np.abs(h)
+
+
+def wb_magnitude(f_hz: np.ndarray) -> np.ndarray:
+    """Weighting factor :math:`|W_b(j2\pi f)|` (EN 12299, ISO 2631-4; see
+    :func:`weighting_sections`)."""
+    return weighting_magnitude(f_hz, "Wb")
+
+
+def weighting_statespace(name: str = "Wk") -> tuple[np.ndarray, ...]:
+    """(A, B, C, D) of the weighting (SISO, acceleration in, weighted acceleration out): the
+    four sections of :func:`weighting_sections` in series, each in controllable form.
+    D = 0 (the low-pass band limit makes the weighting strictly proper)."""
+    A = np.zeros((0, 0))
+    B = np.zeros((0, 1))
+    C = np.zeros((1, 0))
+    D = np.ones((1, 1))
+    for num, den in weighting_sections(name):
+        num = np.concatenate([np.zeros(3 - num.size), num]) / den[0]
+        den = den / den[0]
+        # controllable canonical form of (b0 s^2 + b1 s + b2) / (s^2 + a1 s + a2)
+        a1, a2 = den[1], den[2]
+        b0 = num[0]
+        As = np.array([[0.0, 1.0], [-a2, -a1]])
+        Bs = np.array([[0.0], [1.0]])
+        Cs = np.array([[num[2] - a2 * b0, num[1] - a1 * b0]])
+        Ds = np.array([[b0]])
+        n = A.shape[0]
+        # series: this section's input is the previous output y = C x + D u
+        A = np.block([[A, np.zeros((n, 2))], [Bs @ C, As]])
+        B = np.vstack([B, Bs @ D])
+        C = np.hstack([Ds @ C, Cs])
+        D = Ds @ D
+    return A, B, C, D
 
 
 def wk_transfer_function() -> control.TransferFunction:

@@ -1,0 +1,419 @@
+"""One point of an operating-envelope sweep, on the exact-delay plant (DESIGN.md).
+
+A sweep (``flexrail sweep``, :mod:`flexrail.runtime.sweep_run`) plans its points here and
+evaluates each with :func:`evaluate_point`: the passive vehicle, a *fixed* controller (the
+default design at the preset's operating point, or a ``flexrail-controller/1`` file) and
+a controller *redesigned* at the point with the preset's weights, each judged by
+:func:`flexrail.runtime.exact.exact_rms` (wheel delays exact).  Everything is a
+composition of existing blocks, no physics is restated:
+
+* comfort: the ISO 2631-1 Wk and EN 12299 / ISO 2631-4 Wb weightings
+  (:mod:`flexrail.runtime.comfort`) appended to the vehicle as two more performance
+  outputs, driven by ``az_center``; their exact RMS is the weighted RMS acceleration
+  :math:`a_w` (the integral of the weighted exact PSD, without a frequency grid);
+* an actuator bandwidth: a first-order lag :math:`\\omega_a/(s + \\omega_a)` on each
+  force, appended to the controller (:func:`with_actuator_lag`);
+* margins at the actuator input, loop at a time (:func:`actuator_margins`): the plant
+  from u to y has no delay (the delays act on the track input only), so the loop broken
+  at actuator i, :math:`L_i(s)`, is rational; python-control's disk margin of it.
+
+Controllers are continuous (the sampled-data evaluation of a discrete controller costs
+far more per point); the results say so.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexrail.errors import DesignError, FlexrailError, ParameterError
+from flexrail.params import (FULL_PAYLOAD_KG, Parameters, SweepSpec, load_parameters,
+                             sweep_point_parameters)
+from flexrail.runtime.exact import LinearController, Vehicle, exact_rms
+
+__all__ = ["TARGETS", "CASES", "COMFORT", "SweepContext", "plan_points", "load_controller_json",
+           "with_actuator_lag", "with_comfort_outputs", "actuator_margins", "target_margins",
+           "evaluate_point", "make_context", "columns"]
+
+# The targets of the default controller on the exact plant (DESIGN.md, "Track excitation"),
+# as normalised margins (> 0 when met).  The design-level ones (at most 64 states, the 1 ms
+# controller within 1 point) do not vary across the envelope and are not repeated here.
+TARGETS: dict[str, tuple[str, float]] = {
+    "az_center_reduction": ("az_center", 60.0),     # % reduction, at least
+    "pitch_acc_reduction": ("pitch_acc", 50.0),
+    "az_front_reduction": ("az_front", 0.0),
+    "az_rear_reduction": ("az_rear", 0.0),
+    "travel_front_increase": ("travel_front", 10.0),   # % increase, at most
+    "travel_rear_increase": ("travel_rear", 10.0),
+    "u1_rms": ("u1", 7892.0),                      # N, Table IV of the paper
+    "u2_rms": ("u2", 19060.0),
+}
+CASES = ("passive", "fixed", "redesigned")
+COMFORT = {"wk": "Wk", "wb": "Wb"}          # column suffix -> weighting of comfort.py
+MARGIN_OMEGA = 2.0 * math.pi * np.geomspace(1e-2, 2e3, 600)   # rad/s, for the disk margins
+
+
+# ---------------------------------------------------------------- planning
+def plan_points(spec: SweepSpec) -> list[dict[str, Any]]:
+    """Every point of the sweep, in a fixed order: the grid (last axis fastest), each grid
+    point combined with the same ``n_random`` draws (common random numbers).
+
+    Draws: ``lhs`` (scipy.stats.qmc.LatinHypercube) or ``iid`` (numpy's default generator),
+    seeded; a uniform u in (0, 1) goes through the inverse CDF of the distribution
+    truncated to the allowed range, :math:`x = F^{-1}(F(lo) + u(F(hi) - F(lo)))`.
+    """
+    import itertools
+    grid = [dict(zip([n for n, _ in spec.axes], combo))
+            for combo in itertools.product(*(v for _, v in spec.axes))]
+    if not spec.n_random:
+        return grid
+    draws = _random_draws(spec)
+    return [{**g, **d} for g in grid for d in draws]
+
+
+def _random_draws(spec: SweepSpec) -> list[dict[str, float]]:
+    import scipy.stats
+    d = len(spec.distributions)
+    if spec.method == "lhs":
+        from scipy.stats import qmc
+        U = qmc.LatinHypercube(d=d, seed=np.random.default_rng(spec.seed)).random(spec.n_random)
+    else:
+        U = np.random.default_rng(spec.seed).random((spec.n_random, d))
+    cols = []
+    for j, dist in enumerate(spec.distributions):
+        a, b = dist.args
+        if dist.kind == "uniform":
+            x = a + (b - a) * U[:, j]
+        else:
+            if dist.kind == "normal":
+                law, lo, hi = scipy.stats.norm(a, b), dist.low, dist.high
+            else:
+                law, lo, hi = scipy.stats.norm(math.log(a), b), math.log(max(dist.low, 1e-300)), \
+                    math.log(dist.high)
+            Flo, Fhi = law.cdf(lo), law.cdf(hi)
+            if not Fhi > Flo:
+                raise ParameterError(f"random.{dist.name}", dist.kind, "puts no probability "
+                                     "inside the allowed range")
+            x = law.ppf(Flo + U[:, j] * (Fhi - Flo))
+            if dist.kind == "lognormal":
+                x = np.exp(x)
+            # the open lower bound of the schema: never exactly on it
+            x = np.clip(x, np.nextafter(dist.low, np.inf), dist.high)
+        cols.append(x)
+    return [{dist.name: float(cols[j][i]) for j, dist in enumerate(spec.distributions)}
+            for i in range(spec.n_random)]
+
+
+# ---------------------------------------------------------------- controllers
+def load_controller_json(path: str | Path) -> LinearController:
+    """The ``continuous`` block of a ``flexrail-controller/1`` file as a LinearController.
+
+    DESIGN.md: ẋc = A xc + B y, u = C xc + D y, sensors and actuators listed at the top.
+    Raises ParameterError naming the file and the entry that is wrong.
+    """
+    p = Path(path)
+    where = f"compute.fixed ({p})"
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ParameterError("compute.fixed", str(p), f"must be a readable file "
+                             f"({exc.strerror or type(exc).__name__})") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ParameterError("compute.fixed", str(p), f"is not a JSON file ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != "flexrail-controller/1":
+        fmt = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+        raise ParameterError(where, fmt, "must be a flexrail-controller/1 file")
+    for key in ("sensors", "actuators"):
+        v = doc.get(key)
+        if not isinstance(v, list) or not v or not all(isinstance(s, str) for s in v):
+            raise ParameterError(f"{where}: {key}", v, "must be a non-empty list of names")
+    block = doc.get("continuous")
+    if not isinstance(block, dict):
+        raise ParameterError(f"{where}: continuous", block, "must be a table with A, B, C, D")
+    mats = {}
+    for key in ("A", "B", "C", "D"):
+        try:
+            M = np.array(block.get(key), dtype=float)
+        except (TypeError, ValueError):
+            raise ParameterError(f"{where}: continuous.{key}", "not numeric",
+                                 "must be a list of rows of numbers") from None
+        if M.ndim != 2 and M.size:
+            raise ParameterError(f"{where}: continuous.{key}", f"shape {M.shape}",
+                                 "must be a list of rows")
+        mats[key] = M
+    try:
+        return LinearController(mats["A"], mats["B"], mats["C"], mats["D"],
+                                tuple(doc["sensors"]), tuple(doc["actuators"]), None,
+                                f"controller file {p.name}")
+    except ParameterError as exc:
+        raise ParameterError(f"{where}: {exc.name}", exc.value, exc.allowed) from None
+
+
+def with_actuator_lag(ctrl: LinearController, bandwidth_hz: float | None) -> LinearController:
+    """``ctrl`` followed by a first-order lag :math:`\\omega_a/(s + \\omega_a)` on each force
+    (:math:`\\omega_a = 2\\pi f_a`): states [xc; xl], :math:`\\dot x_l = \\omega_a(C x_c +
+    D y - x_l)`, u = x_l.  None: the ideal actuator, ``ctrl`` itself."""
+    if bandwidth_hz is None:
+        return ctrl
+    wa = 2.0 * math.pi * float(bandwidth_hz)
+    nc, m = ctrl.n_states, len(ctrl.actuators)
+    A = np.block([[ctrl.A, np.zeros((nc, m))], [wa * ctrl.C, -wa * np.eye(m)]])
+    B = np.vstack([ctrl.B, wa * ctrl.D])
+    C = np.hstack([np.zeros((m, nc)), np.eye(m)])
+    return LinearController(A, B, C, np.zeros_like(ctrl.D), ctrl.sensors, ctrl.actuators,
+                            None, f"{ctrl.name} + {bandwidth_hz:g} Hz actuators",
+                            ctrl.states + tuple(f"lag_{u}" for u in ctrl.actuators))
+
+
+def with_comfort_outputs(v: Vehicle, signal: str = "az_center") -> Vehicle:
+    """The vehicle with the Wk and Wb weightings of ``signal`` as more performance outputs
+    (``wk_<signal>``, ``wb_<signal>``): each weighting's states driven by z = C2 x + D u."""
+    from flexrail.runtime.comfort import weighting_statespace
+    i = v.performance.index(signal)
+    A, B3, C2, D = v.A, v.B3, v.C2, v.D
+    B1, B2, C1 = v.B1, v.B2, v.C1
+    perf, states = list(v.performance), list(v.states)
+    for col, name in COMFORT.items():
+        Aw, Bw, Cw, _ = weighting_statespace(name)
+        n, nw = A.shape[0], Aw.shape[0]
+        drive = np.hstack([Bw @ v.C2[i:i + 1], np.zeros((nw, n - v.A.shape[0]))])
+        A = np.block([[A, np.zeros((n, nw))], [drive, Aw]])
+        B1 = np.vstack([B1, np.zeros((nw, 4))])
+        B2 = np.vstack([B2, np.zeros((nw, 4))])
+        B3 = np.vstack([B3, Bw @ v.D[i:i + 1]])
+        C1 = np.hstack([C1, np.zeros((C1.shape[0], nw))])
+        C2 = np.vstack([np.hstack([C2, np.zeros((C2.shape[0], nw))]),
+                        np.hstack([np.zeros((1, n)), Cw])])
+        D = np.vstack([D, np.zeros((1, D.shape[1]))])
+        perf.append(f"{col}_{signal}")
+        states += [f"{col}{k}" for k in range(nw)]
+    return Vehicle(A, B1, B2, B3, C1, v.D1, C2, D, tuple(states), v.sensors, tuple(perf),
+                   v.actuators)
+
+
+def _balanced_sensitivity(Ai, Bi, Ci, omega):
+    """|S(jω) - 1/2| of the SISO loop :math:`L = C_i(sI - A_i)^{-1}B_i`, S = 1/(1 + L)."""
+    from flexrail.runtime.quadrature import transfer_matrix
+    Lw = transfer_matrix(Ai, Bi, Ci, np.atleast_1d(omega))[0, 0]
+    return np.abs(1.0 / (1.0 + Lw) - 0.5)
+
+
+def actuator_margins(v: Vehicle, ctrl: LinearController,
+                     omega: np.ndarray = MARGIN_OMEGA) -> dict[str, float]:
+    """Disk margins at the actuator input, one loop at a time (the others closed).
+
+    Break the loop at actuator i: inject v at u_i, the other forces fed back, and read
+    the controller's force command u_c,i.  The return ratio :math:`L_i = -T_{v \\to u_{c,i}}`
+    (negative-feedback convention; the plant from u to y has no delay, so it is rational).
+    The balanced disk margin (Seiler, Packard & Gahinet 2020, skew 0) is
+    :math:`\\alpha = 1/\\max_\\omega |S(j\\omega) - 1/2|`, :math:`S = 1/(1 + L_i)`: the
+    maximum on ``omega`` (pole-residue frequency response), refined between the grid's
+    neighbours by a bounded scalar search; it guarantees the gain variations
+    :math:`[(1 - \\alpha/2)/(1 + \\alpha/2), (1 + \\alpha/2)/(1 - \\alpha/2)]` (reported in
+    dB, the upper one) and phase variations :math:`\\pm 2\\arctan(\\alpha/2)` (deg),
+    as ``control.disk_margins`` defines them (a test compares the two).  A closed loop
+    that is not stable has no margins (NaN).
+    """
+    import scipy.optimize
+    n, nc = v.A.shape[0], ctrl.n_states
+    Am = np.block([[v.A, np.zeros((n, nc))], [ctrl.B @ v.C1, ctrl.A]])
+    Bm = np.vstack([v.B3, ctrl.B @ v.D1])
+    Cm = np.hstack([np.zeros((len(ctrl.actuators), n)), ctrl.C])
+    stable = bool(np.max(np.linalg.eigvals(Am + Bm @ Cm).real) < 0.0)
+    out: dict[str, float] = {}
+    for i, u in enumerate(ctrl.actuators):
+        if not stable:
+            out.update({f"disk_margin.{u}": math.nan, f"disk_gm_db.{u}": math.nan,
+                        f"disk_pm_deg.{u}": math.nan})
+            continue
+        P = np.eye(len(ctrl.actuators))
+        P[i, i] = 0.0
+        Ai, Bi, Ci = Am + Bm @ P @ Cm, Bm[:, i:i + 1], -Cm[i:i + 1]
+        mag = _balanced_sensitivity(Ai, Bi, Ci, omega)
+        k = int(np.argmax(mag))
+        lo, hi = omega[max(k - 1, 0)], omega[min(k + 1, omega.size - 1)]
+        res = scipy.optimize.minimize_scalar(
+            lambda w: -_balanced_sensitivity(Ai, Bi, Ci, w)[0], bounds=(lo, hi),
+            method="bounded", options={"xatol": 1e-9 * hi})
+        peak = max(float(mag[k]), -float(res.fun))
+        alpha = 1.0 / peak
+        gmax = (1.0 + alpha / 2.0) / (1.0 - alpha / 2.0) if alpha < 2.0 else math.inf
+        out[f"disk_margin.{u}"] = alpha
+        out[f"disk_gm_db.{u}"] = 20.0 * math.log10(gmax) if gmax < math.inf else math.inf
+        out[f"disk_pm_deg.{u}"] = math.degrees(2.0 * math.atan(alpha / 2.0))
+    return out
+
+
+def target_margins(passive: Mapping[str, float], active: Mapping[str, float]
+                   ) -> dict[str, float]:
+    """Each target of :data:`TARGETS` as a normalised margin (> 0 met; NaN: no figure)."""
+    out = {}
+    for key, (signal, limit) in TARGETS.items():
+        a = active.get(signal, math.nan)
+        if key.endswith("_rms"):
+            out[key] = 1.0 - a / limit
+            continue
+        change = 100.0 * (a / passive[signal] - 1.0)
+        out[key] = ((-change - limit) if key.endswith("_reduction") else (limit - change)) / 100.0
+    return out
+
+
+# ---------------------------------------------------------------- evaluation
+@dataclass(frozen=True, eq=False)
+class SweepContext:
+    """All a worker needs to evaluate points (picklable, made once by the caller)."""
+
+    spec: SweepSpec
+    model_dir: str | None
+    fixed: LinearController | None
+    fixed_label: str
+
+
+@lru_cache(maxsize=4)
+def _model(model_dir: str | None):
+    # one load per worker process (a generated module import and its freshness check)
+    from flexrail.runtime.model import load_model
+    return load_model(model_dir)
+
+
+def make_context(spec: SweepSpec, model_dir: str | None = None) -> SweepContext:
+    """The fixed controller (designed once here, or read from its file) and the spec."""
+    from flexrail.runtime.design import design_controller
+    from flexrail.runtime.model import systems
+    model = _model(model_dir)
+    fixed, label = None, "none"
+    base = load_parameters(spec.base)
+    if spec.fixed == "default":
+        try:
+            fixed = design_controller(base, systems(model, base), dt=None).continuous
+        except DesignError as exc:
+            raise DesignError(f"the default controller at the base operating point: {exc}") \
+                from None
+        label = (f"continuous LQG designed at the base point ({base.speed_kmh:g} km/h, "
+                 f"{base.spectrum.name}, {fixed.n_states} states)")
+    elif spec.fixed is not None:
+        fixed = load_controller_json(spec.fixed)
+        label = f"continuous block of {spec.fixed} ({fixed.n_states} states)"
+        sensors = tuple(base.lqg.sensors)
+        if fixed.sensors != sensors or fixed.actuators != tuple(
+                model.document["inputs"]["B3"]):
+            raise ParameterError(f"compute.fixed ({spec.fixed}): sensors", list(fixed.sensors),
+                                 f"must be the base's sensors {list(sensors)} and actuators "
+                                 f"{model.document['inputs']['B3']}")
+    return SweepContext(spec, model_dir, fixed, label)
+
+
+def columns(spec: SweepSpec, performance: Sequence[str], actuators: Sequence[str]
+            ) -> list[str]:
+    """The results' columns, in order (README, "Operating envelope")."""
+    outs = list(performance) + list(actuators)
+    cases = [c for c, on in zip(CASES, (spec.passive or spec.fixed is not None
+                                        or spec.redesigned, spec.fixed is not None,
+                                        spec.redesigned)) if on]
+    cols = ["point", *spec.names]
+    for c in cases:
+        cols += [f"{c}.{o}" for o in outs]
+    for c in cases[1:]:
+        cols += [f"{c}.{o}.change_pct" for o in performance]
+    for c in cases:
+        cols += [f"{c}.{k}_{'az_center'}" for k in COMFORT]
+        cols += [f"{c}.spectral_abscissa"]
+    for c in cases[1:]:
+        cols += [f"{c}.{k}" for u in actuators
+                 for k in (f"disk_margin.{u}", f"disk_gm_db.{u}", f"disk_pm_deg.{u}")]
+        cols += [f"{c}.target.{k}" for k in TARGETS] + [f"{c}.meets_targets"]
+    return cols
+
+
+def _rms_row(case: str, vehicle: Vehicle, sys, ctrl, noise, outs) -> dict[str, Any]:
+    row: dict[str, Any] = {}
+    try:
+        r = exact_rms(vehicle, sys.track, ctrl, noise if ctrl is not None else None)
+        rms = r.rms
+        abscissa = r.spectral_abscissa
+    except DesignError:
+        # the loop is unstable at this point: no stationary RMS
+        from flexrail.runtime.exact import close_loop
+        rms = {}
+        abscissa = close_loop(vehicle, ctrl).spectral_abscissa
+    for o in outs:
+        row[f"{case}.{o}"] = rms.get(o, math.nan)
+    for k in COMFORT:
+        row[f"{case}.{k}_az_center"] = rms.get(f"{k}_az_center", math.nan)
+    row[f"{case}.spectral_abscissa"] = abscissa
+    return row
+
+
+def evaluate_point(ctx: SweepContext, index: int, point: Mapping[str, Any]) -> dict[str, Any]:
+    """Every figure of one point, keyed by the column names of :func:`columns`."""
+    from flexrail.runtime.model import systems
+    spec = ctx.spec
+    model = _model(ctx.model_dir)
+    params: Parameters = sweep_point_parameters(spec, point)
+    sys = systems(model, params)
+    v = sys.exact_vehicle()
+    vc = with_comfort_outputs(v)
+    outs = list(v.performance) + list(v.actuators)
+    bandwidth = point.get("actuator_bandwidth_hz")
+    noise = dict(params.lqg.sensor_noise)
+    row: dict[str, Any] = {"point": index, **point}
+    row.update(_rms_row("passive", vc, sys, None, None, outs))
+    passive = {o: row[f"passive.{o}"] for o in outs}
+    controllers = []
+    if ctx.fixed is not None:
+        controllers.append(("fixed", ctx.fixed))
+    if spec.redesigned:
+        from flexrail.runtime.design import design_controller
+        try:
+            controllers.append(("redesigned",
+                                design_controller(params, sys, dt=None).continuous))
+        except FlexrailError:
+            controllers.append(("redesigned", None))
+    for case, ctrl in controllers:
+        if ctrl is None:         # the design failed at this point
+            row.update({f"{case}.{o}": math.nan for o in outs})
+            row.update({f"{case}.{k}_az_center": math.nan for k in COMFORT})
+            row[f"{case}.spectral_abscissa"] = math.nan
+            margins = {f"{k}.{u}": math.nan for u in v.actuators
+                       for k in ("disk_margin", "disk_gm_db", "disk_pm_deg")}
+        else:
+            ctrl = with_actuator_lag(ctrl, bandwidth)
+            row.update(_rms_row(case, vc, sys, ctrl, noise, outs))
+            margins = actuator_margins(v, ctrl)
+        active = {o: row[f"{case}.{o}"] for o in outs}
+        for o in v.performance:
+            row[f"{case}.{o}.change_pct"] = 100.0 * (active[o] / passive[o] - 1.0)
+        row.update({f"{case}.{k}": x for k, x in margins.items()})
+        t = target_margins(passive, active)
+        row.update({f"{case}.target.{k}": x for k, x in t.items()})
+        row[f"{case}.meets_targets"] = int(all(x > 0 for x in t.values()))
+    return row
+
+
+def describe(ctx: SweepContext) -> dict[str, Any]:
+    """What the results mean (for sweep.json): controllers, payload, comfort, margins."""
+    return {
+        "plant": "exact wheel delays (flexrail.runtime.exact, closed form)",
+        "controllers": "continuous; fixed = " + ctx.fixed_label + "; redesigned = the "
+                       "base's LQG weights designed at each point (continuous)",
+        "payload": f"fraction of a full car of {FULL_PAYLOAD_KG:g} kg, added to Mb and, as a "
+                   "uniform load along the body, dM L^2/12 to Ib",
+        "actuator_bandwidth_hz": "first-order lag on each force after the controller; "
+                                 "absent = ideal actuators",
+        "comfort": "wk_az_center: ISO 2631-1 Wk, wb_az_center: EN 12299 / ISO 2631-4 Wb "
+                   "weighted RMS of az_center (m/s^2), exact",
+        "margins": "disk margin (balanced) of each loop broken at the actuator input, "
+                   "the other loop closed; gain (dB) and phase (deg) it guarantees",
+        "change_pct": "100 (active / passive - 1): negative is a reduction",
+        "targets": {k: list(v) for k, v in TARGETS.items()},
+        "target_margin": "normalised margin, > 0 met: reduction targets (reduction - "
+                         "target) / 100, increase targets (limit - increase) / 100, force "
+                         "targets 1 - rms / limit",
+    }

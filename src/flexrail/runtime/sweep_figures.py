@@ -1,0 +1,127 @@
+"""Figures of a sweep (PNG bytes; emit.write puts them on disk).
+
+* ``vs_speed.png``: comfort (Wb) and the az_center and pitch_acc RMS reductions against
+  speed, passive, fixed and redesigned; at each speed the median over the other axes
+  (line) and their range (band);
+* ``map_<x>_<y>.png``: over two axes, the share of points (over the other axes) where the
+  fixed controller meets every target, with the cells that hold an unstable point marked.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["render_sweep_figures"]
+
+STYLE = {"passive": {"color": "0.45", "label": "passive"},
+         "fixed": {"color": "tab:red", "label": "fixed controller"},
+         "redesigned": {"color": "tab:blue", "label": "redesigned at each point"}}
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _png(fig) -> bytes:
+    sink = io.BytesIO()
+    fig.savefig(sink, dpi=110, format="png", metadata={"Software": None})
+    return sink.getvalue()
+
+
+def _band(ax, rows, x: str, key, style):
+    xs = sorted({r[x] for r in rows})
+    med, lo, hi = [], [], []
+    for v in xs:
+        vals = np.array([key(r) for r in rows if r[x] == v], dtype=float)
+        vals = vals[np.isfinite(vals)]
+        if vals.size == 0:
+            med.append(math.nan), lo.append(math.nan), hi.append(math.nan)
+            continue
+        med.append(float(np.median(vals))), lo.append(float(vals.min())), hi.append(
+            float(vals.max()))
+    ax.plot(xs, med, marker="o", ms=3, color=style["color"], label=style["label"])
+    ax.fill_between(xs, lo, hi, color=style["color"], alpha=0.15, lw=0)
+
+
+def _vs_speed(rows: Sequence[Mapping[str, Any]], cases: Sequence[str]) -> bytes:
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    for c in cases:
+        _band(axes[0], rows, "speed_kmh", lambda r, c=c: r[f"{c}.wb_az_center"], STYLE[c])
+    axes[0].set_ylabel("Wb-weighted RMS of az_center (m/s²)")
+    axes[0].set_title("comfort (EN 12299 Wb)")
+    for ax, out in ((axes[1], "az_center"), (axes[2], "pitch_acc")):
+        for c in cases:
+            if c != "passive":
+                _band(ax, rows, "speed_kmh", lambda r, c=c, o=out: -r[f"{c}.{o}.change_pct"],
+                      STYLE[c])
+        target = {"az_center": 60.0, "pitch_acc": 50.0}[out]
+        ax.axhline(target, ls="--", color="k", lw=0.8)
+        ax.set_ylabel(f"{out} RMS reduction (%)")
+        ax.set_title(f"{out} (target {target:g} %)")
+    for ax in axes:
+        ax.set_xlabel("speed (km/h)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("exact-delay plant: median over the other axes, band = their range",
+                 fontsize=9)
+    fig.tight_layout()
+    data = _png(fig)
+    plt.close(fig)
+    return data
+
+
+def _map(rows: Sequence[Mapping[str, Any]], x: str, y: str) -> bytes:
+    plt = _pyplot()
+    xs, ys = sorted({r[x] for r in rows}, key=str), sorted({r[y] for r in rows}, key=str)
+    if all(isinstance(v, float) for v in xs):
+        xs = sorted(xs)
+    if all(isinstance(v, float) for v in ys):
+        ys = sorted(ys)
+    share = np.full((len(ys), len(xs)), np.nan)
+    unstable = np.zeros_like(share, dtype=bool)
+    for i, yv in enumerate(ys):
+        for j, xv in enumerate(xs):
+            cell = [r for r in rows if r[x] == xv and r[y] == yv]
+            if cell:
+                share[i, j] = np.mean([r["fixed.meets_targets"] == 1 for r in cell])
+                unstable[i, j] = any(not r["fixed.spectral_abscissa"] < 0 for r in cell)
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    im = ax.imshow(share, origin="lower", cmap="RdYlGn", vmin=0.0, vmax=1.0, aspect="auto")
+    ii, jj = np.nonzero(unstable)
+    if ii.size:
+        ax.plot(jj, ii, "kx", ms=9, mew=2, label="an unstable point")
+        ax.legend(loc="upper right", fontsize=8)
+    ax.set_xticks(range(len(xs)), [f"{v:g}" if isinstance(v, float) else v for v in xs])
+    ax.set_yticks(range(len(ys)), [f"{v:g}" if isinstance(v, float) else v for v in ys])
+    ax.set_xlabel(x)
+    ax.set_ylabel(y)
+    fig.colorbar(im, ax=ax, label="share of points where the fixed controller meets "
+                 "every target")
+    ax.set_title("where the fixed controller holds (exact-delay plant)", fontsize=10)
+    fig.tight_layout()
+    data = _png(fig)
+    plt.close(fig)
+    return data
+
+
+def render_sweep_figures(plan, rows: Sequence[Mapping[str, Any]]) -> dict[str, bytes]:
+    """The figures that the sweep's axes allow (none without speed or two axes)."""
+    spec = plan.spec
+    cases = [c for c in ("passive", "fixed", "redesigned")
+             if rows and f"{c}.wb_az_center" in rows[0]]
+    out: dict[str, bytes] = {}
+    if rows and "speed_kmh" in spec.names and len({r["speed_kmh"] for r in rows}) > 1:
+        out["vs_speed.png"] = _vs_speed(rows, cases)
+    if rows and len(spec.map_axes) == 2 and "fixed.meets_targets" in rows[0]:
+        x, y = spec.map_axes
+        out[f"map_{x}_{y}.png"] = _map(rows, x, y)
+    return out
