@@ -787,6 +787,7 @@ def load_sweep_spec(path: str | Path) -> SweepSpec:
     map_axes = figs.get("map")
     if map_axes is None:
         map_axes = [n for n, v in axes if len(v) > 1][:2]
+        map_axes = map_axes if len(map_axes) == 2 else []
     if (not isinstance(map_axes, list) or len(map_axes) not in (0, 2)
             or any(m not in names for m in map_axes) or len(set(map_axes)) != len(map_axes)):
         raise ParameterError("figures.map", map_axes, f"must be two different axes of "

@@ -121,9 +121,11 @@ def parse_rows(text: str, cols: Sequence[str], source: str) -> list[dict[str, An
     for rec in reader:
         row: dict[str, Any] = {}
         for c, s in zip(cols, rec):
-            if c == "point":
+            # the inverse of format_value: repr of a float always has '.', 'e', 'inf'
+            # or 'nan', an int (point, meets_targets) never
+            try:
                 row[c] = int(s)
-            else:
+            except ValueError:
                 try:
                     row[c] = float(s)
                 except ValueError:
