@@ -702,7 +702,8 @@ def _file_digest(path: Path, name: str) -> str:
 def load_sweep_spec(path: str | Path) -> SweepSpec:
     """Load and validate a sweep specification; raises ParameterError naming the entry.
 
-    Tables: ``base`` (``"e6_shinkansen"`` or a parameter file, relative to the spec),
+    ``path`` is a file, or the name of a spec shipped in ``presets/sweeps/``.  Tables:
+    ``base`` (``"e6_shinkansen"`` or a parameter file, relative to the spec),
     ``[axes]`` (the grid: each a list, ``{range = [a, b], n = N}`` or
     ``{relative = [a, b], n = N}``), ``[random]`` (``n``, ``seed``, ``method`` = lhs | iid,
     one distribution per parameter), ``[compute]`` (``passive``, ``fixed`` = "default",
@@ -711,6 +712,11 @@ def load_sweep_spec(path: str | Path) -> SweepSpec:
     checked by :func:`sweep_point_parameters` before any work (the runtime does that).
     """
     p = Path(path)
+    if not p.exists() and p.suffix == "" and p.name == str(path):
+        # a shipped spec by name (presets/sweeps/<name>.toml), e.g. `flexrail sweep robustness`
+        shipped = resources.files("flexrail.presets").joinpath("sweeps", f"{p.name}.toml")
+        if shipped.is_file():
+            p = Path(str(shipped))
     data = _read_spec(p)
     known = {"base", "axes", "random", "compute", "figures"}
     for key in data:

@@ -66,7 +66,7 @@ def _wk_sections() -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def weighting_magnitude(f_hz: np.ndarray, name: str = "Wk") -> np.ndarray:
-    """Weighting factor :math:`|W(j2\pi f)|` of ``"Wk"`` or ``"Wb"``, section by section."""
+    r"""Weighting factor :math:`|W(j2\pi f)|` of ``"Wk"`` or ``"Wb"``, section by section."""
     s = 2j * math.pi * _check_freq("f_hz", f_hz)
     h = np.ones_like(s)
     for num, den in weighting_sections(name):
@@ -75,7 +75,7 @@ def weighting_magnitude(f_hz: np.ndarray, name: str = "Wk") -> np.ndarray:
 
 
 def wb_magnitude(f_hz: np.ndarray) -> np.ndarray:
-    """Weighting factor :math:`|W_b(j2\pi f)|` (EN 12299, ISO 2631-4; see
+    r"""Weighting factor :math:`|W_b(j2\pi f)|` (EN 12299, ISO 2631-4; see
     :func:`weighting_sections`)."""
     return weighting_magnitude(f_hz, "Wb")
 

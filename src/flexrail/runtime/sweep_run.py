@@ -372,6 +372,7 @@ def summary(p: SweepPlan, rows: Sequence[Mapping[str, Any]]) -> str:
             worst, r = min(vals, key=lambda e: (e[0], e[1]["point"]))
             met = sum(1 for x, _ in vals if x > 0)
             where = ", ".join(f"{n}={format_value(r[n])}" for n in names)
-            lines.append(f"  {t:<24} met at {met:>6}; worst {worst:+.3f} at point "
+            figure = f"{worst:+.3f}" if math.isfinite(worst) else "unstable (no RMS)"
+            lines.append(f"  {t:<24} met at {met:>6}; worst {figure} at point "
                          f"{r['point']} ({where})")
     return "\n".join(lines)
