@@ -291,3 +291,12 @@ def test_latin_hypercube_draws_hit_every_stratum_once_and_respect_truncation(tmp
     cp = np.array([p["Cp"] for p in pts])
     assert cp.min() > 0.0     # truncated at the schema's open lower bound
     assert plan_points(spec) == pts
+
+
+def test_dask_without_the_sweep_extra_says_how_to_install_it(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)     # import fails as if absent
+    spec = _spec(tmp_path, "[axes]\nspeed_kmh = [300.0]\n")
+    assert main(["sweep", str(spec), "--dask", "local", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'pip install "flexrail[sweep]"' in err[0]
+    assert not (tmp_path / "o").exists()

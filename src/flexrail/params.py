@@ -487,11 +487,12 @@ FULL_PAYLOAD_KG = 60 * 80.0
 SWEEP_EXTRA_AXES: dict[str, str] = {
     "payload": "passenger load as a fraction of a full car (0 empty .. 1 full, "
                f"{FULL_PAYLOAD_KG:g} kg spread along the body)",
-    "actuator_bandwidth_hz": "first-order lag on each actuator force, corner frequency (Hz)",
+    "actuator_bandwidth_hz": "first-order lag on each actuator force, corner frequency (Hz; "
+                             "inf = ideal)",
 }
 _SWEEP_RANGES: dict[str, tuple[float, float, bool]] = {   # low, high, low inclusive
     "payload": (0.0, 2.0, True),
-    "actuator_bandwidth_hz": (0.0, 1.0e4, False),
+    "actuator_bandwidth_hz": (0.0, math.inf, False),      # inf: ideal actuators
     "speed_kmh": (0.0, 1000.0, False),
 }
 SWEEP_METHODS = ("lhs", "iid")
@@ -562,6 +563,8 @@ def _sweep_range(name: str) -> tuple[float, float, bool]:
 def _sweep_allowed(name: str) -> str:
     low, high, incl = _sweep_range(name)
     lo = f"[{low:g}" if incl else f"({low:g}"
+    if name == "actuator_bandwidth_hz":
+        return f"must be a number in {lo}, inf] (inf: ideal actuators)"
     hi = "inf)" if math.isinf(high) else f"{high:g}]"
     return f"must be a finite number in {lo}, {hi}"
 
@@ -571,7 +574,8 @@ def _sweep_number(name: str, value: Any, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParameterError(where, value, _sweep_allowed(name))
     v = float(value)
-    if not math.isfinite(v) or not ((low <= v) if incl else (low < v)) or v > high:
+    finite = math.isfinite(v) or (v == math.inf and high == math.inf)
+    if not finite or not ((low <= v) if incl else (low < v)) or v > high:
         raise ParameterError(where, value, _sweep_allowed(name))
     return v
 

@@ -159,8 +159,8 @@ def load_controller_json(path: str | Path) -> LinearController:
 def with_actuator_lag(ctrl: LinearController, bandwidth_hz: float | None) -> LinearController:
     """``ctrl`` followed by a first-order lag :math:`\\omega_a/(s + \\omega_a)` on each force
     (:math:`\\omega_a = 2\\pi f_a`): states [xc; xl], :math:`\\dot x_l = \\omega_a(C x_c +
-    D y - x_l)`, u = x_l.  None: the ideal actuator, ``ctrl`` itself."""
-    if bandwidth_hz is None:
+    D y - x_l)`, u = x_l.  None or inf: the ideal actuator, ``ctrl`` itself."""
+    if bandwidth_hz is None or bandwidth_hz == math.inf:
         return ctrl
     wa = 2.0 * math.pi * float(bandwidth_hz)
     nc, m = ctrl.n_states, len(ctrl.actuators)
@@ -406,7 +406,7 @@ def describe(ctx: SweepContext) -> dict[str, Any]:
         "payload": f"fraction of a full car of {FULL_PAYLOAD_KG:g} kg, added to Mb and, as a "
                    "uniform load along the body, dM L^2/12 to Ib",
         "actuator_bandwidth_hz": "first-order lag on each force after the controller; "
-                                 "absent = ideal actuators",
+                                 "absent or inf = ideal actuators",
         "comfort": "wk_az_center: ISO 2631-1 Wk, wb_az_center: EN 12299 / ISO 2631-4 Wb "
                    "weighted RMS of az_center (m/s^2), exact",
         "margins": "disk margin (balanced) of each loop broken at the actuator input, "

@@ -2,9 +2,11 @@
 
 * ``vs_speed.png``: comfort (Wb) and the az_center and pitch_acc RMS reductions against
   speed, passive, fixed and redesigned; at each speed the median over the other axes
-  (line) and their range (band);
+  (line) and their 10th-90th percentiles (band), stable points only;
 * ``map_<x>_<y>.png``: over two axes, the share of points (over the other axes) where the
-  fixed controller meets every target, with the cells that hold an unstable point marked.
+  fixed controller meets every target, with the cells that hold an unstable point marked
+  and, in each cell, how many of its points are stable and their median az_center
+  reduction.
 """
 
 from __future__ import annotations
@@ -45,8 +47,9 @@ def _band(ax, rows, x: str, key, style):
         if vals.size == 0:
             med.append(math.nan), lo.append(math.nan), hi.append(math.nan)
             continue
-        med.append(float(np.median(vals))), lo.append(float(vals.min())), hi.append(
-            float(vals.max()))
+        med.append(float(np.median(vals)))
+        lo.append(float(np.percentile(vals, 10)))
+        hi.append(float(np.percentile(vals, 90)))
     ax.plot(xs, med, marker="o", ms=3, color=style["color"], label=style["label"])
     ax.fill_between(xs, lo, hi, color=style["color"], alpha=0.15, lw=0)
 
@@ -65,14 +68,16 @@ def _vs_speed(rows: Sequence[Mapping[str, Any]], cases: Sequence[str]) -> bytes:
                       STYLE[c])
         target = {"az_center": 60.0, "pitch_acc": 50.0}[out]
         ax.axhline(target, ls="--", color="k", lw=0.8)
+        lo, hi = ax.get_ylim()
+        ax.set_ylim(max(lo, -100.0), min(max(hi, target + 5.0), 100.0))
         ax.set_ylabel(f"{out} RMS reduction (%)")
         ax.set_title(f"{out} (target {target:g} %)")
     for ax in axes:
         ax.set_xlabel("speed (km/h)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle("exact-delay plant: median over the other axes, band = their range",
-                 fontsize=9)
+    fig.suptitle("exact-delay plant, stable points: median over the other axes, band = "
+                 "10th-90th percentile", fontsize=9)
     fig.tight_layout()
     data = _png(fig)
     plt.close(fig)
@@ -88,17 +93,24 @@ def _map(rows: Sequence[Mapping[str, Any]], x: str, y: str) -> bytes:
         ys = sorted(ys)
     share = np.full((len(ys), len(xs)), np.nan)
     unstable = np.zeros_like(share, dtype=bool)
+    notes = {}
     for i, yv in enumerate(ys):
         for j, xv in enumerate(xs):
             cell = [r for r in rows if r[x] == xv and r[y] == yv]
             if cell:
                 share[i, j] = np.mean([r["fixed.meets_targets"] == 1 for r in cell])
-                unstable[i, j] = any(not r["fixed.spectral_abscissa"] < 0 for r in cell)
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+                stable = [r for r in cell if r["fixed.spectral_abscissa"] < 0]
+                unstable[i, j] = len(stable) < len(cell)
+                az = [-r["fixed.az_center.change_pct"] for r in stable]
+                notes[(i, j)] = f"{len(stable)}/{len(cell)} stable" + (
+                    f"\naz {np.median(az):.0f} %" if az else "")
+    fig, ax = plt.subplots(figsize=(7.6, 4.8))
     im = ax.imshow(share, origin="lower", cmap="RdYlGn", vmin=0.0, vmax=1.0, aspect="auto")
+    for (i, j), text in notes.items():
+        ax.text(j, i + 0.28, text, ha="center", va="top", fontsize=6.5, color="white")
     ii, jj = np.nonzero(unstable)
     if ii.size:
-        ax.plot(jj, ii, "kx", ms=9, mew=2, label="an unstable point")
+        ax.plot(jj, ii - 0.3, "kx", ms=7, mew=1.5, label="holds an unstable point")
         ax.legend(loc="upper right", fontsize=8)
     ax.set_xticks(range(len(xs)), [f"{v:g}" if isinstance(v, float) else v for v in xs])
     ax.set_yticks(range(len(ys)), [f"{v:g}" if isinstance(v, float) else v for v in ys])

@@ -38,7 +38,8 @@ __all__ = ["SweepPlan", "plan", "run_chunk", "run_sweep", "format_value", "parse
            "render_table", "summary", "SweepOutcome", "DASK_HINT"]
 
 FORMAT = "flexrail-sweep/1"
-DASK_HINT = 'the Dask engine needs the sweep extra: pip install "flexrail[sweep]"'
+DASK_HINT = ('the Dask engine needs the sweep extra: pip install "flexrail[sweep]" (in a '
+             'checkout: pip install ".[sweep]")')
 # threads per worker for the numerical libraries (set before a worker imports numpy):
 # one, so that no result depends on how a BLAS call was split
 _SINGLE_THREAD = {k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
@@ -353,6 +354,11 @@ def _parquet(cols: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> bytes | 
     return sink.getvalue().to_pybytes()
 
 
+def _where(r: Mapping[str, Any], names: Sequence[str]) -> str:
+    return ", ".join(f"{n}={r[n]:.6g}" if isinstance(r[n], float) else f"{n}={r[n]}"
+                     for n in names)
+
+
 def summary(p: SweepPlan, rows: Sequence[Mapping[str, Any]]) -> str:
     """Counts, and the worst point for each target of each controller."""
     lines = [f"sweep {p.spec.hash}: {len(rows)} points on the exact-delay plant "
@@ -363,16 +369,27 @@ def summary(p: SweepPlan, rows: Sequence[Mapping[str, Any]]) -> str:
         if not rows or key not in rows[0]:
             continue
         holds = sum(1 for r in rows if r[key] == 1)
-        unstable = sum(1 for r in rows if not r[f"{case}.spectral_abscissa"] < 0)
+        unstable = [r for r in rows if not r[f"{case}.spectral_abscissa"] < 0]
         lines.append(f"{case}: meets every target at {holds} of {len(rows)} points "
-                     f"({100.0 * holds / len(rows):.1f} %); unstable at {unstable}")
+                     f"({100.0 * holds / len(rows):.1f} %); unstable at {len(unstable)}")
+        if unstable:
+            r = max(unstable, key=lambda e: (e[f"{case}.spectral_abscissa"], -e["point"]))
+            lines.append(f"  {'stability':<24} worst: spectral abscissa "
+                         f"{r[f'{case}.spectral_abscissa']:+.3g} 1/s at point {r['point']} "
+                         f"({_where(r, names)})")
+        stable = [r for r in rows if r[f"{case}.spectral_abscissa"] < 0]
         for t in TARGETS:
-            vals = [(r[f"{case}.target.{t}"], r) for r in rows]
-            vals = [(x if x == x else -math.inf, r) for x, r in vals]   # NaN: worst
-            worst, r = min(vals, key=lambda e: (e[0], e[1]["point"]))
+            vals = [(r[f"{case}.target.{t}"], r) for r in stable
+                    if math.isfinite(r[f"{case}.target.{t}"])]
             met = sum(1 for x, _ in vals if x > 0)
-            where = ", ".join(f"{n}={format_value(r[n])}" for n in names)
-            figure = f"{worst:+.3f}" if math.isfinite(worst) else "unstable (no RMS)"
-            lines.append(f"  {t:<24} met at {met:>6}; worst {figure} at point "
-                         f"{r['point']} ({where})")
+            if not vals:
+                lines.append(f"  {t:<24} met at      0; no stable point")
+                continue
+            worst, r = min(vals, key=lambda e: (e[0], e[1]["point"]))
+            lines.append(f"  {t:<24} met at {met:>6}; worst stable {worst:+.3f} at point "
+                         f"{r['point']} ({_where(r, names)})")
+        margins = [min(r[k] for k in r if k.startswith(f"{case}.disk_margin.")) for r in stable]
+        if margins:
+            lines.append(f"  {'disk margin':<24} smallest {min(margins):.3g}, median "
+                         f"{sorted(margins)[len(margins) // 2]:.3g} (stable points)")
     return "\n".join(lines)
