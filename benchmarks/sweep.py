@@ -76,19 +76,22 @@ def _engine(p, kind: str, workers: int) -> tuple[float, float]:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--points", type=int, default=240)
+    ap.add_argument("--repeat", type=int, default=2, help="best of N runs of each")
     args = ap.parse_args()
-    print(f"cores: {len(os.sched_getaffinity(0))}; {args.points} points per measurement "
-          f"(random speed, Ks, payload); exact-delay plant, continuous controller")
+    print(f"cores: {len(os.sched_getaffinity(0))}; load average before "
+          f"{os.getloadavg()[0]:.1f} (other work on the machine takes cores from the "
+          f"workers); {args.points} points per measurement (random speed, Ks, payload); "
+          f"exact-delay plant, continuous controller; best of {args.repeat}")
     results = {}
     for fixed in (False, True):
         label = "fixed controller (+ passive)" if fixed else "passive"
         p = _plan(args.points, fixed)
-        serial = _serial(p)
+        serial = max(_serial(p) for _ in range(args.repeat))
         print(f"\n{label}: serial in-process {serial:7.2f} points/s  (peer)")
         rows = {}
         for kind, w in (("pool", 1), ("pool", 2), ("dask", 2)):
             try:
-                rate, startup = _engine(p, kind, w)
+                rate, startup = max(_engine(p, kind, w) for _ in range(args.repeat))
             except Exception as exc:  # noqa: BLE001 - e.g. no Dask installed
                 print(f"  {kind} x{w}: not measured ({exc})")
                 continue
@@ -104,7 +107,8 @@ def main() -> None:
         t = 1e5 / (64 * per_worker)
         print(f"\nprojection: 1e5 fixed-controller points on a 64-core Dask cluster at the "
               f"measured {per_worker:.2f} points/s per worker (efficiency {100 * eff:.0f} % "
-              f"of ideal kept): {t:.0f} s = {t / 60:.1f} min (+ start-up)")
+              f"of ideal kept): {t:.0f} s = {t / 60:.1f} min (+ start-up); load average "
+              f"after {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":

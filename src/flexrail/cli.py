@@ -234,6 +234,11 @@ def cmd_sweep(args) -> int:
         except ImportError:
             raise FlexrailError(DASK_HINT) from None
     p = plan(spec, args.model)
+    import signal
+
+    def _terminate(signum, frame):   # SIGTERM as Ctrl-C: stop the workers, keep the parts
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, _terminate)
     _progress(f"{len(p.points)} points ({p.context.fixed_label}), spec hash {spec.hash}")
     res = run_sweep(p, args.out, jobs=args.jobs or args.workers, dask=args.dask,
                     resume=args.resume, progress=not args.no_progress,

@@ -807,7 +807,9 @@ def load_sweep_spec(path: str | Path) -> SweepSpec:
         raise ParameterError("axes", n_points, f"a sweep of at most {MAX_SWEEP_POINTS} points")
     document = {
         "base": base, "base_digest": base_digest,
-        "axes": {n: list(v) for n, v in axes},
+        # JSON has no infinity: an ideal actuator bandwidth is written "inf"
+        "axes": {n: [x if not (isinstance(x, float) and math.isinf(x)) else "inf" for x in v]
+                 for n, v in axes},
         "random": ({"n": n_random, "seed": seed, "method": method,
                     "distributions": {d.name: {d.kind: list(d.args)} for d in dists}}
                    if n_random else None),

@@ -227,7 +227,11 @@ def _engine_pool(jobs: int):
     def completed(futures):
         return concurrent.futures.as_completed(futures)
 
-    return submit, completed, ex.shutdown, f"local process pool, {jobs} workers"
+    def close():
+        # after an error or Ctrl-C the chunks not started are dropped, not run
+        ex.shutdown(wait=True, cancel_futures=True)
+
+    return submit, completed, close, f"local process pool, {jobs} workers"
 
 
 def _engine_dask(address: str, jobs: int):
@@ -279,7 +283,7 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
     jobs = jobs or _cpu_count()
     if jobs < 1:
         raise ParameterError("--jobs", jobs, "must be an integer >= 1")
-    header_text = json.dumps(p.header, indent=1, sort_keys=True) + "\n"
+    header_text = json.dumps(p.header, indent=1, sort_keys=True, allow_nan=False) + "\n"
     meta = out / "sweep.json"
     if meta.exists():
         try:
