@@ -126,7 +126,7 @@ def test_resume_after_kill_9_gives_the_same_table(pool1, tmp_path):
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and proc.poll() is None:
-            parts = list((out / "parts").glob("points-*.csv")) if (out / "parts").is_dir() \
+            parts = list((out / "parts").glob("*/points-*.csv")) if (out / "parts").is_dir() \
                 else []
             if parts:
                 break
@@ -135,7 +135,7 @@ def test_resume_after_kill_9_gives_the_same_table(pool1, tmp_path):
         os.killpg(proc.pid, signal.SIGKILL)     # the sweep and its worker processes
         proc.wait()
     assert not (out / "results.csv").exists(), "the sweep finished before it was killed"
-    n_parts = len(list((out / "parts").glob("points-*.csv")))
+    n_parts = len(list((out / "parts").glob("*/points-*.csv")))
     assert n_parts >= 1
     assert main(["sweep", str(spec), "--jobs", "2", "--out", str(out), "--no-progress",
                  "--no-figures"]) == 2       # without --resume: refused

@@ -13,9 +13,11 @@ are given in the unit of their standard and converted at load time, visibly:
 
 from __future__ import annotations
 
+import copy
 import math
 import tomllib
 from dataclasses import dataclass, replace
+from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -213,6 +215,12 @@ def _check_vehicle(vehicle: Mapping[str, Any]) -> dict[str, float]:
 
 def track_spectra() -> dict[str, TrackSpectrum]:
     """The track spectra shipped in ``presets/track_spectra.toml``, Av converted to m·rad."""
+    return dict(_shipped_spectra())
+
+
+@lru_cache(maxsize=1)
+def _shipped_spectra() -> dict[str, TrackSpectrum]:
+    # read once per process: a sweep validates thousands of parameter sets
     text = resources.files("flexrail.presets").joinpath("track_spectra.toml").read_text()
     out = {}
     for name, entry in tomllib.loads(text).items():
@@ -401,6 +409,11 @@ def _read_toml(path: Path) -> dict[str, Any]:
 
 
 def _default_data() -> dict[str, Any]:
+    return copy.deepcopy(_preset_data())   # the caller merges into it
+
+
+@lru_cache(maxsize=1)
+def _preset_data() -> dict[str, Any]:
     text = resources.files("flexrail.presets").joinpath("e6_shinkansen.toml").read_text()
     return tomllib.loads(text)
 

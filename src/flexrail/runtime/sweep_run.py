@@ -9,9 +9,9 @@ order.  Floats are written with ``repr`` (shortest round trip), so equal tables 
 byte-identical.
 
 Files, all through :func:`flexrail.emit.write` (the one disk writer), under DIR:
-``sweep.json`` (the spec, its hash, what the columns mean), ``parts/points-<first>-<last>.csv``
-(one per finished chunk, written once and atomically: a killed sweep loses no finished
-chunk), then ``results.csv`` (every part, in point order), ``results.parquet`` (with
+``sweep.json`` (the spec, its hash, what the columns mean),
+``parts/<k>/points-<first>-<last>.csv`` (one per finished chunk, written once and
+atomically: a killed sweep loses no finished chunk; folder k holds points 1000k..), then ``results.csv`` (every part, in point order), ``results.parquet`` (with
 pyarrow), ``summary.txt`` and ``figures/*.png``.
 """
 
@@ -135,8 +135,10 @@ def parse_rows(text: str, cols: Sequence[str], source: str) -> list[dict[str, An
     return out
 
 
-def _part_name(first: int, last: int) -> str:
-    return f"parts/points-{first:08d}-{last:08d}.csv"
+def _part_name(first: int, last: int) -> tuple[str, str]:
+    """(folder, file) of a chunk's part: folders of 1000 points, so that a writer that
+    stages a whole folder (emit.write) copies a few dozen files, not every part."""
+    return f"parts/{first // 1000:05d}", f"points-{first:08d}-{last:08d}.csv"
 
 
 def _read_done(out: Path, cols: Sequence[str]) -> dict[int, dict[str, Any]]:
@@ -144,7 +146,7 @@ def _read_done(out: Path, cols: Sequence[str]) -> dict[int, dict[str, Any]]:
     parts = out / "parts"
     if not parts.is_dir():
         return done
-    for f in sorted(parts.glob("points-*.csv")):
+    for f in sorted(parts.glob("*/points-*.csv")):
         try:
             text = f.read_text(encoding="utf-8")
         except OSError as exc:
@@ -321,7 +323,8 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
             for fut in completed(list(futures)):
                 rows = fut.result()
                 c = futures[fut]
-                write({_part_name(c[0], c[-1]): render_table(p.columns, rows)}, out)
+                folder, name = _part_name(c[0], c[-1])
+                write({name: render_table(p.columns, rows)}, out / folder)
                 for r in rows:
                     done[r["point"]] = r
                 computed += len(rows)
