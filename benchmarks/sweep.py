@@ -63,12 +63,19 @@ def _engine(p, kind: str, workers: int) -> tuple[float, float]:
         for f in completed(warm):
             f.result()
         startup = time.perf_counter() - t0
+        # the engine's cost of one task: an empty chunk there and back (context included)
+        t = time.perf_counter()
+        for _ in range(20):
+            submit(p.context, []).result()
+        latency = (time.perf_counter() - t) / 20
         todo = list(range(len(p.points)))
         chunks = sweep_run._chunks(todo, workers, sweep_run._seconds_per_point(p.spec))
         t = time.perf_counter()
         futs = [submit(p.context, [(i, p.points[i]) for i in c]) for c in chunks]
         n = sum(len(f.result()) for f in completed(futs))
-        return n / (time.perf_counter() - t), startup
+        wall = time.perf_counter() - t
+        chunk_seconds = wall * workers / len(chunks)
+        return n / wall, startup, latency, chunk_seconds
     finally:
         close()
 
@@ -91,24 +98,32 @@ def main() -> None:
         rows = {}
         for kind, w in (("pool", 1), ("pool", 2), ("dask", 2)):
             try:
-                rate, startup = max(_engine(p, kind, w) for _ in range(args.repeat))
+                rate, startup, latency, chunk = max(_engine(p, kind, w)
+                                                    for _ in range(args.repeat))
             except Exception as exc:  # noqa: BLE001 - e.g. no Dask installed
                 print(f"  {kind} x{w}: not measured ({exc})")
                 continue
             rows[(kind, w)] = rate
+            rows[(kind, w, "overhead")] = latency / chunk
             print(f"  {kind:<4} x{w}: {rate:7.2f} points/s = {rate / serial:5.2f} x serial; "
                   f"efficiency vs ideal ({w} x serial) {100 * rate / (w * serial):5.1f} %; "
-                  f"start-up {startup:4.1f} s")
+                  f"start-up {startup:4.1f} s; per task {1e3 * latency:5.1f} ms = "
+                  f"{100 * latency / chunk:4.1f} % of a {chunk:.2f} s chunk")
         results[label] = (serial, rows)
     serial, rows = results["fixed controller (+ passive)"]
     if ("dask", 2) in rows:
-        per_worker = rows[("dask", 2)] / 2
-        eff = rows[("dask", 2)] / (2 * serial)
-        t = 1e5 / (64 * per_worker)
-        print(f"\nprojection: 1e5 fixed-controller points on a 64-core Dask cluster at the "
-              f"measured {per_worker:.2f} points/s per worker (efficiency {100 * eff:.0f} % "
-              f"of ideal kept): {t:.0f} s = {t / 60:.1f} min (+ start-up); load average "
-              f"after {os.getloadavg()[0]:.1f}")
+        # two estimates: the serial rate less Dask's measured per-task overhead (the cost
+        # that grows with the cluster), and the rate per worker measured here with 2
+        # workers on a shared machine (a lower bound: other work took cores)
+        lean = serial / (1.0 + rows[("dask", 2, "overhead")])
+        loaded = rows[("dask", 2)] / 2
+        for what, per_worker in (("serial rate less the Dask per-task overhead", lean),
+                                 ("Dask x2 rate per worker measured here", loaded)):
+            t = 1e5 / (64 * per_worker)
+            print(f"projection ({what}, {per_worker:.1f} points/s per core): 1e5 "
+                  f"fixed-controller points on a 64-core Dask cluster in {t:.0f} s = "
+                  f"{t / 60:.1f} min (+ start-up)")
+    print(f"load average after: {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":
