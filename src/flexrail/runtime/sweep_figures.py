@@ -111,7 +111,7 @@ def _map(rows: Sequence[Mapping[str, Any]], x: str, y: str) -> bytes:
     ii, jj = np.nonzero(unstable)
     if ii.size:
         ax.plot(jj, ii - 0.3, "kx", ms=7, mew=1.5, label="holds an unstable point")
-        ax.legend(loc="upper right", fontsize=8)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), fontsize=8, frameon=False)
     ax.set_xticks(range(len(xs)), [f"{v:g}" if isinstance(v, float) else v for v in xs])
     ax.set_yticks(range(len(ys)), [f"{v:g}" if isinstance(v, float) else v for v in ys])
     ax.set_xlabel(x)

@@ -11,8 +11,9 @@ byte-identical.
 Files, all through :func:`flexrail.emit.write` (the one disk writer), under DIR:
 ``sweep.json`` (the spec, its hash, what the columns mean),
 ``parts/<k>/points-<first>-<last>.csv`` (one per finished chunk, written once and
-atomically: a killed sweep loses no finished chunk; folder k holds points 1000k..), then ``results.csv`` (every part, in point order), ``results.parquet`` (with
-pyarrow), ``summary.txt`` and ``figures/*.png``.
+atomically: a killed sweep loses no finished chunk; folder k holds points from 1000 k),
+then ``results.csv`` (every part, in point order), ``results.parquet`` (with pyarrow),
+``summary.txt`` and ``figures/*.png``.
 """
 
 from __future__ import annotations
