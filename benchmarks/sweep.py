@@ -55,9 +55,9 @@ def _serial(p) -> float:
 def _engine(p, kind: str, workers: int) -> tuple[float, float]:
     t0 = time.perf_counter()
     if kind == "pool":
-        submit, completed, close, _ = sweep_run._engine_pool(workers)
+        submit, completed, close, _, _ = sweep_run._engine_pool(workers)
     else:
-        submit, completed, close, _ = sweep_run._engine_dask("local", workers)
+        submit, completed, close, _, _ = sweep_run._engine_dask("local", workers)
     try:
         warm = [submit(p.context, [(0, p.points[0])]) for _ in range(2 * workers)]
         for f in completed(warm):

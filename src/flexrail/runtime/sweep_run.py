@@ -234,7 +234,7 @@ def _engine_pool(jobs: int):
         # after an error or Ctrl-C the chunks not started are dropped, not run
         ex.shutdown(wait=True, cancel_futures=True)
 
-    return submit, completed, close, f"local process pool, {jobs} workers"
+    return submit, completed, close, f"local process pool, {jobs} workers", jobs
 
 
 def _engine_dask(address: str, jobs: int):
@@ -266,7 +266,11 @@ def _engine_dask(address: str, jobs: int):
         if cluster is not None:
             cluster.close()
 
-    return submit, completed, close, name
+    try:
+        workers = max(1, sum(client.nthreads().values()))
+    except Exception:  # noqa: BLE001 - a scheduler that cannot say: assume one per core here
+        workers = jobs
+    return submit, completed, close, name, workers
 
 
 def _cpu_count() -> int:
@@ -314,10 +318,10 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
         for k, v in _SINGLE_THREAD.items():
             os.environ.setdefault(k, v)
         per_point = _seconds_per_point(p.spec)
+        submit, completed, close, engine, workers = (
+            _engine_dask(dask, jobs) if dask is not None else _engine_pool(jobs))
         bar = _Progress(len(p.points), len(done), progress)
-        chunks = _chunks(todo, jobs, per_point)
-        submit, completed, close, engine = (_engine_dask(dask, jobs) if dask is not None
-                                            else _engine_pool(jobs))
+        chunks = _chunks(todo, workers, per_point)
         log(f"{engine}; {len(todo)} points in {len(chunks)} chunks")
         try:
             futures = {submit(p.context, [(i, p.points[i]) for i in c]): c for c in chunks}
