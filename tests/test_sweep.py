@@ -76,16 +76,22 @@ def test_passive_and_fixed_figures_equal_a_direct_evaluation_at_every_point(pool
                                         f"Ib={2345778.0 + dM * 24.5 ** 2 / 12!r}"])
         sys_ = systems(model, params)
         v = sys_.exact_vehicle()
-        passive = exact_rms(v, sys_.track).rms
-        fixed = exact_rms(v, sys_.track, ctrl, params.lqg.sensor_noise).rms
+        p_direct = exact_rms(v, sys_.track)
+        f_direct = exact_rms(v, sys_.track, ctrl, params.lqg.sensor_noise)
+        passive, fixed = p_direct.rms, f_direct.rms
+        # equal within the exact RMS's own error estimates (the sweep's vehicle carries the
+        # comfort filters' states too, so the solves round differently)
+        tol_p = 4 * (float(r["passive.rms_rel_error"]) + p_direct.max_error) + 1e-11
+        tol_f = 4 * (float(r["fixed.rms_rel_error"]) + f_direct.max_error) + 1e-11
+        assert tol_f < 1e-5     # still far below any modelling error
         for name in ("az_center", "pitch_acc", "travel_front", "travel_rear", "az_front",
                      "az_rear"):
-            assert float(r[f"passive.{name}"]) == pytest.approx(passive[name], rel=1e-8)
-            assert float(r[f"fixed.{name}"]) == pytest.approx(fixed[name], rel=1e-8)
+            assert float(r[f"passive.{name}"]) == pytest.approx(passive[name], rel=tol_p)
+            assert float(r[f"fixed.{name}"]) == pytest.approx(fixed[name], rel=tol_f)
             assert float(r[f"fixed.{name}.change_pct"]) == pytest.approx(
-                100 * (fixed[name] / passive[name] - 1), rel=1e-7, abs=1e-7)
+                100 * (fixed[name] / passive[name] - 1), abs=100 * (tol_p + tol_f))
         for u in ("u1", "u2"):
-            assert float(r[f"fixed.{u}"]) == pytest.approx(fixed[u], rel=1e-8)
+            assert float(r[f"fixed.{u}"]) == pytest.approx(fixed[u], rel=tol_f)
     doc = json.loads((out / "sweep.json").read_text())
     assert doc["spec_hash"] == load_sweep_spec(pool1[0]).hash
     summary = (out / "summary.txt").read_text()
@@ -231,8 +237,13 @@ def test_disk_margins_equal_python_controls_disk_margins():
     base = load_parameters(None, ["speed_kmh=260"])
     sys_ = systems(load_model(), base)
     v = sys_.exact_vehicle()
-    c = with_actuator_lag(design_controller(base, sys_, dt=None).continuous, 30.0)
+    c0 = design_controller(base, sys_, dt=None).continuous
+    c = c0   # ideal actuators: a stable loop (a slow lag can destabilise it: then NaN)
     got = actuator_margins(v, c)
+    slow = with_actuator_lag(c0, 2.0)
+    from flexrail.runtime.exact import close_loop
+    if close_loop(v, slow).spectral_abscissa >= 0:
+        assert math.isnan(actuator_margins(v, slow)["disk_margin.u1"])
     # python-control on the loop broken at each actuator, assembled from its blocks:
     # G from u to y, K, the other loop closed by positive feedback (u = K y)
     G = control.ss(v.A, v.B3, v.C1, v.D1)

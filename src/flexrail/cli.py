@@ -22,8 +22,22 @@ def _add_params(p: argparse.ArgumentParser) -> None:
                    help="override one parameter (repeatable), e.g. --set Ks=400000")
 
 
+def _add_c_prefix(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--c-prefix", default="flexrail", metavar="NAME",
+                   help="start of every exported C name, macro, type and C file name "
+                        "(NAME_model.h, NAME_state_space, NAME_NX; default: flexrail)")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (the usage is one ``--help`` away), status 2."""
+
+    def error(self, message: str):
+        _error(f"error: {message} (see `{self.prog} --help`)")
+        raise SystemExit(2)
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="flexrail", description="Flexible-bodied railway vehicle model generator "
         "with LQG active secondary suspension (Khadanga & Lee).")
     parser.add_argument("--version", action="version", version=f"flexrail {__version__}")
@@ -36,6 +50,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="output folder (default: ./generated)")
     gen.add_argument("--check", action="store_true",
                      help="render into memory and fail with a diff if DIR differs")
+    _add_c_prefix(gen)
 
     run = sub.add_parser("run", help="LQG design and the passive-versus-active comparison")
     _add_params(run)
@@ -45,28 +60,76 @@ def _parser() -> argparse.ArgumentParser:
                      help="folder for the figures (default: ./results)")
     run.add_argument("--json", metavar="FILE", help="write the flexrail-results/1 file")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    run.add_argument("--truth-order", type=int, default=12, metavar="N",
-                     help="also evaluate the controller on the plant with Padé order N "
-                          "(default 12: delays within 1 %%; 0 skips it)")
+    run.add_argument("--front", type=int, default=4, metavar="N",
+                     help="points of the trade-off front of Fig. 7 (default 4; 0 skips it)")
+    run.add_argument("--speeds", metavar="KMH,...", default="",
+                     help="also report the default controller at these speeds (km/h) beside "
+                          "a design retuned at each, e.g. 200,250,300,360")
 
     tune = sub.add_parser("tune", help="search the LQG weights for the default targets")
     _add_params(tune)
     tune.add_argument("--model", metavar="DIR", help="model folder (default: built-in)")
+    tune.add_argument("--maxiter", type=int, default=300, metavar="N",
+                      help="Nelder-Mead evaluations after the grid (default 300)")
+    tune.add_argument("--front", type=int, default=0, metavar="N",
+                      help="instead: N points of the az_center/pitch_acc trade-off front on "
+                           "the exact plant (Fig. 7)")
 
     rep = sub.add_parser("track-report", help="wheel delays and the cost of the Padé delays")
     _add_params(rep)
 
     exp = sub.add_parser("export-controller",
-                         help="the discrete LQG controller as C99 (flexrail_lqg.h, .c)")
+                         help="the discrete LQG controller as C99 (NAME_lqg.h, .c)")
     _add_params(exp)
     exp.add_argument("--dt", default="0.001", metavar="SECONDS",
                      help="sample time of the controller (default 0.001 s)")
     exp.add_argument("--model", metavar="DIR", help="model folder from `flexrail generate` "
                      "(default: the built-in model)")
-    exp.add_argument("--out", default="controller", metavar="DIR",
-                     help="output folder (default: ./controller)")
+    exp.add_argument("--out", default=None, metavar="DIR",
+                     help="output folder of the C files (default: ./controller; with "
+                          "--json only the JSON file is written unless --out is given)")
+    exp.add_argument("--json", metavar="FILE",
+                     help="write the controller as flexrail-controller/1 JSON (continuous "
+                          "and discrete, for python-control, Octave or MATLAB)")
+    _add_c_prefix(exp)
+    _add_export_fmu(sub)
     _sweep_parser(sub)
     return parser
+
+
+def _add_export_fmu(sub) -> None:
+    fmu = sub.add_parser("export-fmu", help="FMI 2.0 FMUs of the vehicle, the complete "
+                         "system and the LQG controller")
+    _add_params(fmu)
+    fmu.add_argument("--what", choices=["vehicle", "complete", "controller", "all"],
+                     default="all", help="which FMU (default: all three)")
+    fmu.add_argument("--kind", choices=["me", "cs", "both"], default="both",
+                     help="Model Exchange, Co-Simulation or both in one FMU (default: both; "
+                          "the controller is always Co-Simulation)")
+    fmu.add_argument("--dt", default="0.001", metavar="SECONDS",
+                     help="sample time of the controller FMU (default 0.001 s)")
+    fmu.add_argument("--out", default="fmu", metavar="DIR",
+                     help="output folder (default: ./fmu)")
+    fmu.add_argument("--sources-only", action="store_true",
+                     help="source-code FMUs only: do not build binaries/linux64/*.so")
+
+
+def cmd_export_fmu(args) -> int:
+    params = _load(args)
+    from flexrail.params import parse_sample_time
+    dt = parse_sample_time(args.dt, "--dt")
+    from flexrail.emit import write
+    from flexrail.fmu_export import WHAT, export_fmus
+    what = WHAT if args.what == "all" else (args.what,)
+    files = export_fmus(params, what, args.kind, dt, build=not args.sources_only,
+                        progress=_progress)
+    paths = write(files, args.out)
+    kinds = {"me": "Model Exchange", "cs": "Co-Simulation",
+             "both": "Model Exchange and Co-Simulation"}[args.kind]
+    built = "sources only" if args.sources_only else "sources and binaries/linux64"
+    print(f"wrote {' '.join(str(p) for p in paths)} (FMI 2.0, {built}; plant FMUs: {kinds}"
+          f"{', controller sampled every %g s' % dt if 'controller' in what else ''})")
+    return 0
 
 
 def _load(args):
@@ -75,10 +138,14 @@ def _load(args):
 
 
 def cmd_generate(args) -> int:
+    from flexrail.emit.c import c_prefix
+    prefix = c_prefix(args.c_prefix)
     params = _load(args)
-    from flexrail.emit import write
+    from flexrail.emit import check_output_folder, write
     from flexrail.generation import generated_files
-    ir, dlqg, files, note = generated_files(params)
+    if not args.check:
+        check_output_folder(args.out)      # before the derivation, not after
+    ir, dlqg, files, note = generated_files(params, prefix)
     out = Path(args.out)
     if note:
         print(f"flexrail generate: {out}/c/ gets no LQG controller ({note}); make one with "
@@ -91,7 +158,7 @@ def cmd_generate(args) -> int:
     from flexrail.runtime.summary import model_summary
     print(model_summary(ir.vehicle.states, ir.modes, ir.vehicle.matrices["A"]))
     if dlqg is not None:
-        print(f"LQG controller: c/flexrail_lqg.h, .c, sampled every {dlqg.dt:g} s "
+        print(f"LQG controller: c/{prefix}_lqg.h, .c, sampled every {dlqg.dt:g} s "
               f"(design hash {dlqg.design_hash})")
     return 0
 
@@ -119,19 +186,32 @@ def cmd_run(args) -> int:
     import json
     import time
 
-    from flexrail.runtime.comparison import compare, results_document
+    from flexrail.errors import ParameterError
+    from flexrail.runtime.comparison import Settings, compare, results_document
     from flexrail.runtime.model import load_model
     from flexrail.runtime.tables import format_tables
+    if not 0 <= args.front <= 50:
+        raise ParameterError("--front", args.front, "must be an integer from 0 to 50")
+    speeds = []
+    for text in filter(None, (v.strip() for v in args.speeds.split(","))):
+        try:
+            v = float(text)
+        except ValueError:
+            raise ParameterError("--speeds", text, "must be speeds in km/h, e.g. "
+                                 "200,250,300,360") from None
+        if not (v == v and 0 < v <= 600):
+            raise ParameterError("--speeds", text, "each speed must be in (0, 600] km/h")
+        speeds.append(v)
     t0 = time.perf_counter()
+    from flexrail.emit import check_output_file, check_output_folder
+    if not args.no_figures:
+        check_output_folder(args.out)
+    if args.json:
+        check_output_file(args.json)
     model = load_model(args.model)
-    _progress("designing the LQG controller")
-    from flexrail.params import MAX_PADE_ORDER
-    from flexrail.runtime.comparison import Settings
-    if not 0 <= args.truth_order <= MAX_PADE_ORDER:
-        from flexrail.errors import ParameterError
-        raise ParameterError("--truth-order", args.truth_order,
-                             f"must be an integer from 0 (skip) to {MAX_PADE_ORDER}")
-    c = compare(params, model, Settings(truth_order=args.truth_order), progress=_progress)
+    _progress("designing the controller (Padé design model), evaluating on the exact plant")
+    c = compare(params, model, Settings(front_points=0 if args.no_figures else args.front,
+                                        speeds=tuple(speeds)), progress=_progress)
     figures: list[str] = []
     if not args.no_figures:
         _progress(f"drawing figures into {args.out}/")
@@ -143,9 +223,8 @@ def cmd_run(args) -> int:
         print("\nfigures: " + " ".join(figures))
     if args.json:
         doc = results_document(c, figures)
-        from flexrail.emit import write
-        target = Path(args.json)
-        write({target.name: json.dumps(doc, indent=1) + "\n"}, target.parent)
+        from flexrail.emit import write_file
+        write_file(args.json, json.dumps(doc, indent=1) + "\n")
         print(f"results: {args.json}")
     print(f"done in {time.perf_counter() - t0:.1f} s")
     return 0
@@ -159,43 +238,95 @@ def cmd_track_report(args) -> int:
 
 
 def cmd_export_controller(args) -> int:
+    args.out_given = args.out is not None
+    args.out = args.out or "controller"
+    from flexrail.emit.c import c_prefix
+    prefix = c_prefix(args.c_prefix)
     params = _load(args)
     from flexrail.params import parse_sample_time
     dt = parse_sample_time(args.dt, "--dt")
-    from flexrail.emit import c_controller, write
-    from flexrail.runtime.comparison import design
-    from flexrail.runtime.controller import (controller_context, export_controller,
-                                             sampled_data_loop)
-    from flexrail.runtime.lqg import closed_loop
+    import json
+
+    from flexrail.emit import c_controller, check_output_folder, write
+    if not args.json or args.out_given:
+        check_output_folder(args.out)
+    from flexrail.runtime.controller import controller_context, design_default, export_design
+    from flexrail.runtime.controller_file import controller_document
+    from flexrail.runtime.exact import exact_rms, improvement
     from flexrail.runtime.model import load_model, systems
-    from flexrail.runtime.simulate import stationary_rms
     model = load_model(args.model)
-    plant, lqg = design(params, systems(model, params))
-    dlqg = export_controller(plant, lqg, dt, model.content_hash)
-    files = c_controller.render(controller_context(dlqg, model.content_hash, __version__))
-    out = Path(args.out)
-    write({rel.split("/", 1)[1]: text for rel, text in files.items()}, out)
-    print(f"wrote flexrail_lqg.h, flexrail_lqg.c to {out}/: sampled every {dlqg.dt:g} s, "
-          f"design hash {dlqg.design_hash}, model {model.content_hash} ({model.source})")
-    loop = sampled_data_loop(plant, dlqg)
-    sampled = loop.stationary_rms()
-    cont = stationary_rms(closed_loop(plant, lqg), lqg.noise_intensity)
-    print(f"stationary RMS, continuous design vs sampled at {dlqg.dt:g} s (spectral radius "
-          f"{loop.spectral_radius:.6f}):")
-    for name in loop.outputs:
-        print(f"  {name:<14}{cont[name]:12.4e}{sampled[name]:12.4e}"
-              f"{100.0 * (sampled[name] / cont[name] - 1.0):+8.1f} %")
+    sys = systems(model, params)
+    design = design_default(params, sys, dt)
+    dlqg = export_design(design, model.content_hash)
+    veh, trk = sys.exact_vehicle(), sys.track
+    passive = exact_rms(veh, trk)
+    if args.json:
+        from flexrail.runtime.exact import LinearController
+        shipped = LinearController(dlqg.Ad, dlqg.Bd, dlqg.Cd, dlqg.Dd, dlqg.sensors,
+                                   dlqg.actuators, dlqg.dt, "lqg_discrete", dlqg.states)
+        doc = controller_document(design.continuous, shipped, {
+            "model": design.description, "weights": design.weights,
+            "sensor_noise": design.sensor_noise,
+            "operating_point": {"speed_kmh": params.speed_kmh,
+                                "spectrum": params.spectrum.name, "modes": params.modes},
+            "model_content_hash": model.content_hash, "c_design_hash": dlqg.design_hash})
+        from flexrail.emit import write_file
+        write_file(args.json, json.dumps(doc, indent=1) + "\n")
+        print(f"wrote {args.json} ({doc['format']}, design hash {doc['design']['design_hash']})")
+    if not args.json or args.out_given:
+        files = c_controller.render(controller_context(dlqg, model.content_hash, __version__),
+                                    prefix)
+        out = Path(args.out)
+        write({rel.split("/", 1)[1]: text for rel, text in files.items()}, out)
+        print(f"wrote {prefix}_lqg.h, {prefix}_lqg.c to {out}/: sampled every {dlqg.dt:g} s, "
+              f"{dlqg.n_states} states, design hash {dlqg.design_hash}, model "
+              f"{model.content_hash} ({model.source})")
+    from flexrail.runtime.controller import sampled_data_loop
+    rho = sampled_data_loop(design.plant, dlqg).spectral_radius
+    print(f"{design.description}; sampled loop on the design model: spectral radius "
+          f"{rho:.6f}; controller alone: continuous "
+          f"{'stable' if design.continuous.is_stable else 'UNSTABLE'}, discrete "
+          f"{'stable' if design.discrete.is_stable else 'UNSTABLE'}")
+    print("exact-delay plant, reduction of the RMS over passive (%):")
+    rows = [("continuous", design.continuous), (f"discrete {dt:g} s", design.discrete)]
+    for label, ctrl in rows:
+        try:
+            res = exact_rms(veh, trk, ctrl, design.sensor_noise)
+        except (ImportError, NotImplementedError):
+            continue
+        imp = improvement(passive.rms, res.rms)
+        print(f"  {label:<16}" + "  ".join(f"{k} {v:+.1f}" for k, v in imp.items())
+              + f"  (u1 {res.rms['u1']:.0f} N, u2 {res.rms['u2']:.0f} N; method error "
+              f"{res.max_error:.1e}; controller {'stable' if ctrl.is_stable else 'UNSTABLE'})")
     return 0
 
 
 def cmd_tune(args) -> int:
     params = _load(args)
+    from flexrail.errors import ParameterError
     from flexrail.runtime.model import load_model
-    from flexrail.runtime.tune import TARGETS, format_evaluation, tune
-    _progress("searching the weights (grid, then Nelder-Mead): about 10 s")
-    ev = tune(params, load_model(args.model))
+    from flexrail.runtime.tune import TARGETS, format_evaluation, front, tune
+    if not 0 <= args.maxiter <= 100000:
+        raise ParameterError("--maxiter", args.maxiter, "must be an integer from 0 to 100000")
+    if not 0 <= args.front <= 200:
+        raise ParameterError("--front", args.front, "must be an integer from 0 to 200")
+    model = load_model(args.model)
+    if args.front:
+        points = front(params, args.front, model, progress=_progress)
+        print("trade-off front on the exact-delay plant (other limits held):")
+        print(f"{'pitch_acc %':>12}{'az_center %':>13}{'travel_f %':>12}{'travel_r %':>12}"
+              f"{'u1 N':>8}{'u2 N':>8}")
+        for e in points:
+            if e.improvement:
+                i = e.improvement
+                print(f"{i['pitch_acc']:>12.1f}{i['az_center']:>13.1f}{i['travel_front']:>12.1f}"
+                      f"{i['travel_rear']:>12.1f}{e.actuator_rms['u1']:>8.0f}"
+                      f"{e.actuator_rms['u2']:>8.0f}")
+        return 0
+    _progress("searching the weights on the exact-delay plant (grid, then Nelder-Mead)")
+    ev = tune(params, model, maxiter=args.maxiter, progress=_progress)
     print("targets: " + ", ".join(f"{k} {v:g}" for k, v in TARGETS.items()))
-    print(format_evaluation(ev))
+    print(format_evaluation(ev, params))
     return 0 if ev.worst > 0 else 1
 
 
@@ -253,19 +384,50 @@ def cmd_sweep(args) -> int:
 
 COMMANDS = {"generate": cmd_generate, "run": cmd_run, "tune": cmd_tune,
             "track-report": cmd_track_report, "export-controller": cmd_export_controller,
+            "export-fmu": cmd_export_fmu,
             "sweep": cmd_sweep}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = _parser()
-    args = parser.parse_args(argv)
+def _error(message: str) -> None:
+    """One line on stderr; a closed stderr is no reason for a traceback."""
     try:
-        return COMMANDS[args.command](args)
+        print(f"flexrail: {message}", file=sys.stderr, flush=True)
+    except OSError:
+        pass
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe: point stdout at /dev/null so the exit flush does not fail."""
+    import os
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command: 0 on success; a user mistake or an OS fault is one line on stderr
+    and status 2; Ctrl-C is one line and 130; a closed stdout (``| head``) ends quietly."""
+    from flexrail.errors import describe_os_error
+    try:
+        args = _parser().parse_args(argv)
+        status = COMMANDS[args.command](args)
+        sys.stdout.flush()     # a broken pipe shows here, not at exit
+        return status
     except FlexrailError as exc:
-        print(f"flexrail: error: {exc}", file=sys.stderr)
+        _error(f"error: {exc}")
+        return 2
+    except SystemExit as exc:       # argparse: --help, --version, a usage error
+        return exc.code if isinstance(exc.code, int) else 0 if exc.code is None else 2
+    except BrokenPipeError:
+        _quiet_stdout()
+        return 141          # as a shell reports a process ended by SIGPIPE
+    except OSError as exc:
+        _error(f"error: {describe_os_error(exc)}")
         return 2
     except KeyboardInterrupt:
-        print("flexrail: interrupted", file=sys.stderr)
+        _error("interrupted")
         return 130
 
 

@@ -324,7 +324,7 @@ def columns(spec: SweepSpec, performance: Sequence[str], actuators: Sequence[str
         cols += [f"{c}.{o}.change_pct" for o in performance]
     for c in cases:
         cols += [f"{c}.{k}_{'az_center'}" for k in COMFORT]
-        cols += [f"{c}.spectral_abscissa"]
+        cols += [f"{c}.spectral_abscissa", f"{c}.rms_rel_error"]
     for c in cases[1:]:
         cols += [f"{c}.{k}" for u in actuators
                  for k in (f"disk_margin.{u}", f"disk_gm_db.{u}", f"disk_pm_deg.{u}")]
@@ -338,16 +338,19 @@ def _rms_row(case: str, vehicle: Vehicle, sys, ctrl, noise, outs) -> dict[str, A
         r = exact_rms(vehicle, sys.track, ctrl, noise if ctrl is not None else None)
         rms = r.rms
         abscissa = r.spectral_abscissa
+        error = r.max_error
     except DesignError:
         # the loop is unstable at this point: no stationary RMS
         from flexrail.runtime.exact import close_loop
         rms = {}
         abscissa = close_loop(vehicle, ctrl).spectral_abscissa
+        error = math.nan
     for o in outs:
         row[f"{case}.{o}"] = rms.get(o, math.nan)
     for k in COMFORT:
         row[f"{case}.{k}_az_center"] = rms.get(f"{k}_az_center", math.nan)
     row[f"{case}.spectral_abscissa"] = abscissa
+    row[f"{case}.rms_rel_error"] = error      # the exact RMS's own estimate, the largest
     return row
 
 
@@ -381,6 +384,7 @@ def evaluate_point(ctx: SweepContext, index: int, point: Mapping[str, Any]) -> d
             row.update({f"{case}.{o}": math.nan for o in outs})
             row.update({f"{case}.{k}_az_center": math.nan for k in COMFORT})
             row[f"{case}.spectral_abscissa"] = math.nan
+            row[f"{case}.rms_rel_error"] = math.nan
             margins = {f"{k}.{u}": math.nan for u in v.actuators
                        for k in ("disk_margin", "disk_gm_db", "disk_pm_deg")}
         else:
@@ -412,6 +416,8 @@ def describe(ctx: SweepContext) -> dict[str, Any]:
         "margins": "disk margin (balanced) of each loop broken at the actuator input, "
                    "the other loop closed; gain (dB) and phase (deg) it guarantees",
         "change_pct": "100 (active / passive - 1): negative is a reduction",
+        "rms_rel_error": "the largest estimated relative error of the exact RMS figures "
+                         "(flexrail.runtime.exact, residual refinement)",
         "targets": {k: list(v) for k, v in TARGETS.items()},
         "target_margin": "normalised margin, > 0 met: reduction targets (reduction - "
                          "target) / 100, increase targets (limit - increase) / 100, force "
