@@ -35,15 +35,15 @@ def test_closed_form_and_quadrature_agree_to_1e_6_passive_and_controlled():
             assert a.error[k] <= 1e-6 and b.error[k] <= 1e-6, k
 
 
-def test_passive_exact_rms_equals_the_independent_track_report_quadrature():
-    """runtime/delays.py integrates the passive vehicle's spectrum its own way (formulas of
-    the spectrum written out, lagged-covariance checks in test_delays)."""
-    from flexrail.runtime import delays
+def test_passive_exact_rms_equals_the_reference_lagged_covariance_closed_form():
+    """tests/reference.py computes the passive exact-delay RMS from its own vehicle and
+    filter, by lagged state covariances of four vehicle copies (no code shared)."""
+    import reference
     params, model, sys, d = setup()
     ours = exact_rms(sys.exact_vehicle(), sys.track).rms
-    ref = delays.exact_rms(sys.vehicle, sys.values, sys.performance)
+    ref = reference.exact_delay_rms(sys.values)
     for k in sys.performance:
-        assert ours[k] == pytest.approx(ref[k].rms, rel=1e-8), k
+        assert ours[k] == pytest.approx(ref[k], rel=1e-8), k
 
 
 def test_pade_plants_converge_to_the_exact_figures_as_the_order_grows():
@@ -94,6 +94,16 @@ def test_the_exported_default_controller_meets_every_target_on_the_exact_plant(t
     assert imp["az_front"] >= 0.0 and imp["az_rear"] >= 0.0
     assert active["u1"] <= PAPER_TABLE_IV["u1"][0] and active["u2"] <= PAPER_TABLE_IV["u2"][0]
     assert cont.is_stable and disc.is_stable
+    # the 1 ms controller on the exact plant (sampled-data, period-averaged): every target,
+    # and within one percentage point of the continuous one on the headline figures
+    sampled = exact_rms(veh, trk, disc, doc["design"]["sensor_noise"])
+    imp_d = improvement(passive, sampled.rms)
+    assert sampled.max_error <= 1e-6
+    assert imp_d["az_center"] >= 60.0 and imp_d["pitch_acc"] >= 50.0
+    assert imp_d["travel_front"] >= -10.0 and imp_d["travel_rear"] >= -10.0
+    assert imp_d["az_front"] >= 0.0 and imp_d["az_rear"] >= 0.0
+    for k in ("az_center", "pitch_acc"):
+        assert abs(imp_d[k] - imp[k]) <= 1.0, k
 
 
 def test_exogenous_lqr_split_equals_the_full_riccati_gain():
