@@ -311,3 +311,13 @@ def test_dask_without_the_sweep_extra_says_how_to_install_it(tmp_path, capsys, m
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and 'pip install "flexrail[sweep]"' in err[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_the_readme_sweep_spec_example_is_a_valid_spec(tmp_path):
+    import re
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme[readme.index("## Operating envelope"):]
+    text = re.search(r"```text\n(base = .*?)```", section, re.S).group(1)
+    spec = load_sweep_spec(_spec(tmp_path, text))
+    assert spec.n_grid == 3 * 5 * 3 * 3 * 2 * 2 and spec.n_random == 1000
+    assert spec.map_axes == ("speed_kmh", "payload") and spec.method == "lhs"
