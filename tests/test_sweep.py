@@ -115,7 +115,7 @@ def test_engines_agree_bit_for_bit_pool_2_and_dask_local_2(pool1, tmp_path):
     assert main(["sweep", str(spec), "--jobs", "2", "--out", str(out2), "--no-progress",
                  "--no-figures"]) == 0
     assert (out2 / "results.csv").read_bytes() == ref
-    pytest.importorskip("distributed", reason="the sweep extra (CI installs it)")
+    pytest.importorskip("distributed", reason="the test extra installs Dask")
     out3 = tmp_path / "dask"
     assert main(["sweep", str(spec), "--dask", "local", "--workers", "2", "--out", str(out3),
                  "--no-progress", "--no-figures"]) == 0
