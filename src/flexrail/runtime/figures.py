@@ -107,7 +107,7 @@ def _front(c: Comparison, sink):
     ax.set_xlabel("pitch_acc RMS reduction (%)")
     ax.set_ylabel("az_center RMS reduction (%)")
     ax.set_title(f"Fig. 7  trade-off on the {PLANT}", fontsize=9)
-    ax.legend(loc="lower left", fontsize=8)
+    ax.legend(loc="lower right", fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     _save(fig, sink)
