@@ -188,21 +188,21 @@ def cmd_run(args) -> int:
     import json
     import time
 
-    from flexrail.errors import ParameterError
+    from flexrail.errors import OptionError
     from flexrail.runtime.comparison import Settings, compare, results_document
     from flexrail.runtime.model import load_model
     from flexrail.runtime.tables import format_tables
     if not 0 <= args.front <= 50:
-        raise ParameterError("--front", args.front, "must be an integer from 0 to 50")
+        raise OptionError("--front", args.front, "must be an integer from 0 to 50")
     speeds = []
     for text in filter(None, (v.strip() for v in args.speeds.split(","))):
         try:
             v = float(text)
         except ValueError:
-            raise ParameterError("--speeds", text, "must be speeds in km/h, e.g. "
+            raise OptionError("--speeds", text, "must be speeds in km/h, e.g. "
                                  "200,250,300,360") from None
         if not (v == v and 0 < v <= 600):
-            raise ParameterError("--speeds", text, "each speed must be in (0, 600] km/h")
+            raise OptionError("--speeds", text, "each speed must be in (0, 600] km/h")
         speeds.append(v)
     t0 = time.perf_counter()
     from flexrail.emit import check_output_file, check_output_folder
@@ -298,7 +298,7 @@ def cmd_export_controller(args) -> int:
         except (ImportError, NotImplementedError):
             continue
         imp = improvement(passive.rms, res.rms)
-        print(f"  {label:<16}" + "  ".join(f"{k} {v:+.1f}" for k, v in imp.items())
+        print(f"  {label:<18}" + "  ".join(f"{k} {v:+.1f}" for k, v in imp.items())
               + f"  (u1 {res.rms['u1']:.0f} N, u2 {res.rms['u2']:.0f} N; method error "
               f"{res.max_error:.1e}; controller {'stable' if ctrl.is_stable else 'UNSTABLE'})")
     return 0
@@ -306,13 +306,13 @@ def cmd_export_controller(args) -> int:
 
 def cmd_tune(args) -> int:
     params = _load(args)
-    from flexrail.errors import ParameterError
+    from flexrail.errors import OptionError
     from flexrail.runtime.model import load_model
     from flexrail.runtime.tune import TARGETS, format_evaluation, front, tune
     if not 0 <= args.maxiter <= 100000:
-        raise ParameterError("--maxiter", args.maxiter, "must be an integer from 0 to 100000")
+        raise OptionError("--maxiter", args.maxiter, "must be an integer from 0 to 100000")
     if not 0 <= args.front <= 200:
-        raise ParameterError("--front", args.front, "must be an integer from 0 to 200")
+        raise OptionError("--front", args.front, "must be an integer from 0 to 200")
     model = load_model(args.model)
     if args.front:
         points = front(params, args.front, model, progress=_progress)
@@ -359,8 +359,8 @@ def cmd_sweep(args) -> int:
     spec = load_sweep_spec(args.spec)
     from flexrail.runtime.sweep_run import plan, run_sweep
     if args.jobs is not None and args.jobs < 1:
-        from flexrail.errors import ParameterError
-        raise ParameterError("--jobs", args.jobs, "must be an integer >= 1")
+        from flexrail.errors import OptionError
+        raise OptionError("--jobs", args.jobs, "must be an integer >= 1")
     if args.dask is not None:
         from flexrail.runtime.sweep_run import DASK_HINT
         try:
