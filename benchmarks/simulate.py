@@ -16,7 +16,6 @@ import sys as _sys
 _sys.path.insert(0, _os.path.dirname(_os.path.abspath(__file__)))
 from timing import best_of  # noqa: E402
 
-import time
 
 import control
 import numpy as np

@@ -675,7 +675,6 @@ def test_a_two_mode_model_gets_its_discrete_controller_and_builds(workdir):
     discrete time the controller stabilises its design model at 1 ms, so `generate` ships it
     and the example runs both vehicles; export-controller at 0.5 ms fits the same model."""
     from flexrail.cli import main
-    from flexrail.runtime.controller import sampled_data_loop
     dl = generated_with_controller(2, 3)[0]
     assert dl is not None and dl.dt == 1e-3
     out = workdir / "two_modes"

@@ -14,7 +14,6 @@ import re
 import subprocess
 import sys
 from functools import lru_cache
-from pathlib import Path
 
 import control
 import numpy as np

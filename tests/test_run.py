@@ -12,7 +12,7 @@ import pytest
 from flexrail.cli import main
 from flexrail.params import default_parameters
 from flexrail.runtime.comparison import PAPER_TABLE_IV, compare
-from flexrail.runtime.simulate import simulate, simulation_rms
+from flexrail.runtime.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -202,7 +202,7 @@ def test_a_controller_file_gives_the_same_figures_as_the_same_controller(tmp_pat
     assert np.array_equal(loaded.A, c.A) and loaded.sensors == c.sensors
     bad = dict(doc, continuous=dict(doc["continuous"], B=[[1.0, 2.0]]))
     (tmp_path / "bad.json").write_text(json.dumps(bad))
-    with pytest.raises(Exception, match="controller.B"):
+    with pytest.raises(Exception, match="continuous.B"):
         load_controller_json(tmp_path / "bad.json")
     s1 = load_sweep_spec(_spec(tmp_path, '[axes]\nspeed_kmh = [280.0]\n[compute]\n'
                                          'fixed = "c.json"\n', "a.toml"))

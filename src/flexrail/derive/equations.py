@@ -17,7 +17,7 @@ import sympy as sp
 
 from flexrail.derive import beam, track
 from flexrail.derive.display import equation, latex, matrix, tex_name, wrap
-from flexrail.derive.symbols import L, Lb, t
+from flexrail.derive.symbols import L, t
 from flexrail.ir import Equation
 
 

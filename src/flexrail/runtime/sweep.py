@@ -127,33 +127,13 @@ def load_controller_json(path: str | Path) -> LinearController:
                              f"({exc.strerror or type(exc).__name__})") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ParameterError("compute.fixed", str(p), f"is not a JSON file ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("format") != "flexrail-controller/1":
-        fmt = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
-        raise ParameterError(where, fmt, "must be a flexrail-controller/1 file")
-    for key in ("sensors", "actuators"):
-        v = doc.get(key)
-        if not isinstance(v, list) or not v or not all(isinstance(s, str) for s in v):
-            raise ParameterError(f"{where}: {key}", v, "must be a non-empty list of names")
-    block = doc.get("continuous")
-    if not isinstance(block, dict):
-        raise ParameterError(f"{where}: continuous", block, "must be a table with A, B, C, D")
-    mats = {}
-    for key in ("A", "B", "C", "D"):
-        try:
-            M = np.array(block.get(key), dtype=float)
-        except (TypeError, ValueError):
-            raise ParameterError(f"{where}: continuous.{key}", "not numeric",
-                                 "must be a list of rows of numbers") from None
-        if M.ndim != 2 and M.size:
-            raise ParameterError(f"{where}: continuous.{key}", f"shape {M.shape}",
-                                 "must be a list of rows")
-        mats[key] = M
+    from flexrail.errors import ModelError
+    from flexrail.runtime.controller_file import read_controller_document
     try:
-        return LinearController(mats["A"], mats["B"], mats["C"], mats["D"],
-                                tuple(doc["sensors"]), tuple(doc["actuators"]), None,
-                                f"controller file {p.name}")
-    except ParameterError as exc:
-        raise ParameterError(f"{where}: {exc.name}", exc.value, exc.allowed) from None
+        continuous, _ = read_controller_document(doc, where)
+    except ModelError as exc:
+        raise ParameterError("compute.fixed", str(p), str(exc)) from None
+    return continuous
 
 
 def with_actuator_lag(ctrl: LinearController, bandwidth_hz: float | None) -> LinearController:
