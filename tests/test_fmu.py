@@ -377,13 +377,14 @@ def test_two_instances_with_different_parameters_give_their_own_results(built, t
 
 # ------------------------------------------------------------------ the closed loop
 def _lqg_python(runtime_systems):
-    from flexrail import __version__  # noqa: F401
-    from flexrail.runtime.comparison import design
-    from flexrail.runtime.controller import export_controller, sampled_data_loop
+    """The shipped controller (as `generate` makes it) and its sampled-data loop on the
+    complete system the FMU holds (the generated Padé order)."""
+    from flexrail.runtime.controller import design_default, export_design, sampled_data_loop
     from flexrail.runtime.model import load_model
     model = load_model()
-    plant, lqg = design(default_parameters(), runtime_systems)
-    dlqg = export_controller(plant, lqg, DT, model.content_hash)
+    dlqg = export_design(design_default(default_parameters(), runtime_systems, DT),
+                         model.content_hash)
+    plant = runtime_systems.plant()
     return plant, dlqg, sampled_data_loop(plant, dlqg)
 
 

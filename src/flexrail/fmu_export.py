@@ -173,13 +173,13 @@ def trees_from_context(ctx: Mapping, params: Parameters, what: tuple[str, ...], 
             trees[fmu.IDENTIFIERS[which]] = fmu.plant_fmu(ctx, which, c_files, kind,
                                                           integrator(A))
     if "controller" in what:
-        from flexrail.runtime.controller import (controller_context, design_from_rendered,
-                                                 export_controller)
-        say(f"designing the LQG controller, sampled every {dt:g} s")
+        from flexrail.runtime.controller import (controller_context,
+                                                 design_default_from_rendered, export_design)
+        say(f"designing the LQG controller in discrete time at {dt:g} s")
         model = {**json_target.render(ctx), **py_target.render(ctx)}
-        plant, lqg = design_from_rendered(model["model.json"], model["flexrail_model.py"],
-                                          params)
-        dlqg = export_controller(plant, lqg, dt, ctx["content_hash"])
+        design = design_default_from_rendered(model["model.json"], model["flexrail_model.py"],
+                                              params, dt)
+        dlqg = export_design(design, ctx["content_hash"])
         cctx = controller_context(dlqg, ctx["content_hash"], __version__)
         trees[fmu.IDENTIFIERS["controller"]] = fmu.controller_fmu(cctx)
     return trees
