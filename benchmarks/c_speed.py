@@ -217,9 +217,10 @@ def python_ns(fn, repeat: int = 5) -> float:
 def lqg_report(ct: dict[str, float], dlqg, cs: dict, cost: dict, peak: float,
                step_flops: int) -> None:
     """The controller's figures: C against Python and numpy, flops against the peak."""
-    nxc, ny, nu = dlqg.n_states, len(dlqg.sensors), len(dlqg.actuators)
+    nxh, ny, nu = dlqg.n_states, len(dlqg.sensors), len(dlqg.actuators)
+    nxc = np.asarray(cs["A"]).shape[0]     # the plant's (complete system) states
     rng = np.random.default_rng(1)
-    xh, y = rng.normal(size=nxc) * 1e-3, rng.normal(size=ny) * 1e-3
+    xh, y = rng.normal(size=nxh) * 1e-3, rng.normal(size=ny) * 1e-3
     Ad, Bd, Cd = dlqg.Ad, dlqg.Bd, dlqg.Cd
     py_step = python_ns(lambda: dlqg.step(xh, y))
     np_step = python_ns(lambda: (Cd @ xh, Ad @ xh + Bd @ y))
@@ -260,7 +261,7 @@ def lqg_report(ct: dict[str, float], dlqg, cs: dict, cost: dict, peak: float,
     sensors = 2 * ny * (nxc + nu)
     loop_flops = {"loop_rk4": step_flops + sensors + 4 * deriv + 13 * nxc,
                   "loop_euler": step_flops + sensors + deriv + 2 * nxc}
-    print(f"LQG controller: NY={ny}, NU={nu}, NXHAT={nxc}, dt = {dt:g} s "
+    print(f"LQG controller: NY={ny}, NU={nu}, NXHAT={nxh}, dt = {dt:g} s "
           f"(design hash {dlqg.design_hash})")
     print(f"{'C':<32}{'C ns':>9}  {'against':<32}{'ns':>10}{'x C':>8}"
           f"{'flops':>7}{'GFLOP/s':>9}{'of peak':>9}")
