@@ -209,3 +209,24 @@ def test_loaded_model_as_named_python_control_systems():
     # the named sub-system from u1 to az_center is the D entry plus the dynamics
     sub = comb["az_center", "u1"]
     assert sub.D[0, 0] == s.combined["D"][0, 0]
+
+
+def test_speeds_report_the_fixed_controller_and_a_retuned_one_on_the_exact_plant():
+    """`run --speeds`: the fixed figures equal a direct exact-plant evaluation of the shipped
+    controller at that speed; the retuned design there meets every target."""
+    from dataclasses import replace
+
+    from flexrail.runtime.comparison import Settings
+    from flexrail.runtime.exact import exact_rms, improvement
+    from flexrail.runtime.model import load_model, systems
+    params = default_parameters()
+    c = compare(params, settings=Settings(front_points=0, speeds=(250.0,)))
+    [row_] = c.speeds
+    sys = systems(load_model(), replace(params, V=250.0 / 3.6))
+    veh, trk = sys.exact_vehicle(), sys.track
+    want = improvement(exact_rms(veh, trk).rms,
+                       exact_rms(veh, trk, c.design.continuous, c.design.sensor_noise).rms)
+    for k, v in want.items():
+        assert row_.fixed[k] == pytest.approx(v, abs=1e-9), k
+    assert row_.retuned_meets and row_.retuned["az_center"] >= 60.0
+    assert not row_.fixed_meets          # the shipped design is tuned for 300 km/h
