@@ -254,6 +254,8 @@ int main(int argc, char **argv)
 
     printf("# RMS over %g s, dt = %g s, RK4, seed %llu; columns: case, signal, RMS (SI units)\n",
            duration, EXAMPLE_DT, (unsigned long long)seed);
+    printf("# plant: the complete system (19) with Pade-%d wheel delays, not the exact ones\n",
+           FLEXRAIL_PADE_ORDER);
     printf("# controlled: flexrail_lqg (design hash %s) sampled every %g s\n",
            FLEXRAIL_LQG_DESIGN_HASH, FLEXRAIL_LQG_DT);
     for (c = 0; c < N_CASES; ++c) {
