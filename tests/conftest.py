@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 import types
 from functools import lru_cache
@@ -46,3 +47,15 @@ def generated_with_controller(modes: int = 1, pade_order: int = 2):
 @pytest.fixture(scope="session")
 def root() -> Path:
     return ROOT
+
+
+def sibling_with_links(tmp_path: Path) -> Path:
+    """A folder holding a regular file, a symlink to it, a hard link to it and a FIFO: what
+    flexrail must never touch beside its output (test_writer, test_faults)."""
+    d = tmp_path / "sibling"
+    d.mkdir()
+    (d / "data.txt").write_text("precious\n")
+    os.symlink("data.txt", d / "link")
+    os.link(d / "data.txt", d / "hard")
+    os.mkfifo(d / "fifo")
+    return d

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, generated
+from conftest import ROOT, generated, sibling_with_links
 from flexrail import manifest
 from flexrail.errors import ModelError
 
@@ -69,12 +69,7 @@ def checksums(folder: Path) -> dict[str, tuple]:
 
 @pytest.fixture
 def sibling(tmp_path):
-    d = tmp_path / "sibling"
-    d.mkdir()
-    (d / "data.txt").write_text("precious\n")
-    os.symlink("data.txt", d / "link")
-    os.link(d / "data.txt", d / "hard")
-    os.mkfifo(d / "fifo")
+    d = sibling_with_links(tmp_path)
     (tmp_path / "outside.txt").write_text("outside\n")
     os.symlink(tmp_path / "outside.txt", d / "abs_link")
     return d

@@ -19,6 +19,8 @@ from flexrail import manifest
 from flexrail.emit import write, write_file
 from flexrail.errors import FileError, ModelError
 
+from conftest import sibling_with_links
+
 
 def snapshot(folder: Path) -> dict[str, tuple]:
     """Everything about a folder's entries that a writer could disturb (no atime)."""
@@ -41,15 +43,6 @@ def model_files(n: int, tag: str = "") -> dict[str, str]:
     return files
 
 
-def sibling_with_links(tmp_path: Path) -> Path:
-    """A folder holding a regular file, a symlink to it, a hard link to it and a FIFO."""
-    d = tmp_path / "sibling"
-    d.mkdir()
-    (d / "data.txt").write_text("precious\n")
-    os.symlink("data.txt", d / "link")
-    os.link(d / "data.txt", d / "hard")
-    os.mkfifo(d / "fifo")
-    return d
 
 
 def test_files_are_replaced_in_place_and_other_entries_untouched(tmp_path):
