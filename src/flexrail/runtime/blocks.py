@@ -28,7 +28,7 @@ import scipy.linalg
 from flexrail.errors import ModelError, ParameterError
 from flexrail.params import MAX_PADE_ORDER
 
-__all__ = ["TrackBlocks", "Vehicle", "LinearController", "pade_delay", "track_model",
+__all__ = ["TrackBlocks", "Vehicle", "LinearController", "sensor_intensities", "pade_delay", "track_model",
            "complete_system"]
 
 
@@ -219,6 +219,29 @@ class LinearController:
         p = self.poles()
         return bool(np.max(np.abs(p)) < 1.0) if self.is_discrete else bool(
             np.max(p.real) < 0.0)
+
+
+
+def sensor_intensities(sensors: tuple[str, ...], sensor_noise, needed: bool) -> np.ndarray:
+    """The one validator of sensor-noise intensities: V (one per sensor, (unit)² s) from a
+    mapping sensor -> intensity, an array, or None (only where ``needed`` is false)."""
+    r = len(sensors)
+    if sensor_noise is None:
+        if needed:
+            raise ParameterError("sensor_noise", None,
+                                 f"one intensity per sensor ({', '.join(sensors)})")
+        return np.zeros(r)
+    if isinstance(sensor_noise, Mapping):
+        missing = [s for s in sensors if s not in sensor_noise]
+        if missing:
+            raise ParameterError("sensor_noise", sorted(sensor_noise),
+                                 f"an intensity for every sensor (missing {missing})")
+        V = np.array([float(sensor_noise[s]) for s in sensors])
+    else:
+        V = np.broadcast_to(np.asarray(sensor_noise, dtype=float), (r,)).copy()
+    if not np.all(np.isfinite(V)) or np.any(V < 0.0):
+        raise ParameterError("sensor_noise", tuple(V), "finite intensities >= 0")
+    return V
 
 
 

@@ -51,7 +51,8 @@ import numpy as np
 import scipy.linalg
 
 from flexrail.errors import DesignError, ModelError, ParameterError
-from flexrail.runtime.blocks import LinearController, TrackBlocks, Vehicle
+from flexrail.runtime.blocks import (LinearController, TrackBlocks, Vehicle,
+                                     sensor_intensities)
 
 __all__ = ["TrackBlocks", "Vehicle", "LinearController", "ContinuousLoop", "ExactRMS",
            "close_loop", "loop_wheel_responses", "exact_psd", "exact_rms", "improvement"]
@@ -122,23 +123,7 @@ def loop_wheel_responses(loop: ContinuousLoop, omega) -> np.ndarray:
 
 
 def _noise_intensity(loop: ContinuousLoop, sensor_noise) -> np.ndarray:
-    r = len(loop.sensors)
-    if sensor_noise is None:
-        if np.any(loop.B_noise):
-            raise ParameterError("sensor_noise", None, f"one intensity per sensor "
-                                 f"({', '.join(loop.sensors)})")
-        return np.zeros(r)
-    if isinstance(sensor_noise, Mapping):
-        missing = [s for s in loop.sensors if s not in sensor_noise]
-        if missing:
-            raise ParameterError("sensor_noise", sorted(sensor_noise),
-                                 f"an intensity for every sensor (missing {missing})")
-        V = np.array([float(sensor_noise[s]) for s in loop.sensors])
-    else:
-        V = np.broadcast_to(np.asarray(sensor_noise, dtype=float), (r,)).copy()
-    if not np.all(np.isfinite(V)) or np.any(V < 0.0):
-        raise ParameterError("sensor_noise", tuple(V), "finite intensities >= 0")
-    return V
+    return sensor_intensities(loop.sensors, sensor_noise, bool(np.any(loop.B_noise)))
 
 
 def exact_psd(loop: ContinuousLoop, track: TrackBlocks, omega, sensor_noise=None

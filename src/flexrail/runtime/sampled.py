@@ -84,14 +84,15 @@ References
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
 
 from flexrail.errors import DesignError, ModelError, ParameterError
-from flexrail.runtime.exact import ExactRMS, LinearController, TrackBlocks, Vehicle
+from flexrail.runtime.blocks import (LinearController, TrackBlocks, Vehicle,
+                                     sensor_intensities)
+from flexrail.runtime.exact import ExactRMS
 
 __all__ = ["sampled_exact_rms"]
 
@@ -148,27 +149,6 @@ def _check(vehicle: Vehicle, controller: LinearController) -> None:
                              f"sensors {list(controller.sensors)} and actuators "
                              f"{list(controller.actuators)} must be the vehicle's "
                              f"{list(vehicle.sensors)}, {list(vehicle.actuators)}")
-
-
-def _sensor_noise(sensors: tuple[str, ...], sensor_noise, needed: bool) -> np.ndarray:
-    """Intensities V (one per sensor) from a mapping, an array or None (only if unused)."""
-    r = len(sensors)
-    if sensor_noise is None:
-        if needed:
-            raise ParameterError("sensor_noise", None,
-                                 f"one intensity per sensor ({', '.join(sensors)})")
-        return np.zeros(r)
-    if isinstance(sensor_noise, Mapping):
-        missing = [s for s in sensors if s not in sensor_noise]
-        if missing:
-            raise ParameterError("sensor_noise", sorted(sensor_noise),
-                                 f"an intensity for every sensor (missing {missing})")
-        V = np.array([float(sensor_noise[s]) for s in sensors])
-    else:
-        V = np.broadcast_to(np.asarray(sensor_noise, dtype=float), (r,)).copy()
-    if not np.all(np.isfinite(V)) or np.any(V < 0.0):
-        raise ParameterError("sensor_noise", tuple(V), "finite intensities >= 0")
-    return V
 
 
 def _loop(vehicle: Vehicle, track: TrackBlocks, c: LinearController) -> _Loop:
@@ -536,7 +516,7 @@ def sampled_exact_rms(vehicle: Vehicle, track: TrackBlocks, controller: LinearCo
     """
     _check(vehicle, controller)
     h = controller.dt
-    V = _sensor_noise(vehicle.sensors, sensor_noise,
+    V = sensor_intensities(vehicle.sensors, sensor_noise,
                       bool(np.any(controller.B) or np.any(controller.D)))
     if phase is not None:
         phase = float(phase)
