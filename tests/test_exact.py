@@ -115,7 +115,8 @@ def test_exogenous_lqr_split_equals_the_full_riccati_gain():
     Q, R, _ = lqg_weights(params, plant)
     Qx = plant.C2.T @ Q @ plant.C2
     K_ref, _, _ = control.lqr(plant.A, plant.Bu, 0.5 * (Qx + Qx.T),
-                              R + plant.D.T @ Q @ plant.D, plant.C2.T @ Q @ plant.D)
+                              R + plant.D.T @ Q @ plant.D, plant.C2.T @ Q @ plant.D,
+                              method="scipy")
     K = exogenous_lqr(plant, Q, R, len(sys.states))
     assert np.abs(K - K_ref).max() <= 1e-6 * np.abs(K_ref).max()
 

@@ -104,6 +104,13 @@ def _match_poles(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(cost[r, c] / np.maximum(1.0, np.abs(a[r]))))
 
 
+def _care_residual(A, B, Q, R, N, X) -> float:
+    """Relative residual of A'X + XA - (XB + N) R^-1 (B'X + N') + Q = 0."""
+    F = X @ B + N
+    res = A.T @ X + X @ A - F @ np.linalg.solve(R, F.T) + Q
+    return float(np.abs(res).max() / max(np.abs(Q).max(), np.abs(A.T @ X).max()))
+
+
 def test_test_plant_has_the_physics_it_claims(plant):
     poles = np.linalg.eigvals(plant.A)
     assert np.max(poles.real) < 0
@@ -119,7 +126,7 @@ def test_lqr_gain_equals_control_lqr_with_cross_term(plant):
     Qx = 0.5 * (Qx + Qx.T)                          # control.lqr insists on exact symmetry
     N = plant.C2.T @ Q_DEFAULT @ plant.D
     Rx = R_DEFAULT + plant.D.T @ Q_DEFAULT @ plant.D
-    K_ref, P_ref, E_ref = control.lqr(plant.A, plant.Bu, Qx, Rx, N)
+    K_ref, P_ref, E_ref = control.lqr(plant.A, plant.Bu, Qx, Rx, N, method="scipy")
     np.testing.assert_allclose(K, K_ref, rtol=1e-7, atol=1e-9 * np.abs(K_ref).max())
     np.testing.assert_allclose(P, P_ref, rtol=1e-7, atol=1e-9 * np.abs(P_ref).max())
     assert _match_poles(np.linalg.eigvals(plant.A - plant.Bu @ K), E_ref) < 1e-8
@@ -128,16 +135,20 @@ def test_lqr_gain_equals_control_lqr_with_cross_term(plant):
 def test_kalman_gain_equals_control_lqe(plant):
     V = np.diag([1e-4, 1e-4, 1e-9, 1e-9])
     L, S = kalman_gain(plant.A, plant.Bw, plant.C1, plant.W, V)
-    L_ref, S_ref, E_ref = control.lqe(plant.A, plant.Bw, plant.C1, plant.W, V)
+    L_ref, S_ref, E_ref = control.lqe(plant.A, plant.Bw, plant.C1, plant.W, V, method="scipy")
     np.testing.assert_allclose(L, L_ref, rtol=1e-7, atol=1e-9 * np.abs(L_ref).max())
     np.testing.assert_allclose(S, S_ref, rtol=1e-7, atol=1e-9 * np.abs(S_ref).max())
-    assert _match_poles(np.linalg.eigvals(plant.A - L @ plant.C1), E_ref) < 1e-8
+    assert _match_poles(np.linalg.eigvals(plant.A - L @ plant.C1), E_ref) < 1e-7
+    # the dual equation itself, at rounding (control.lqe's residual here: ~1e-10)
+    G = plant.Bw @ plant.W @ plant.Bw.T
+    assert _care_residual(plant.A.T, plant.C1.T, G, V, np.zeros((11, 4)), S) < 1e-13
 
 
 def test_design_lqg_uses_rho_times_identity_for_a_scalar_rho(plant):
     d = design_lqg(plant, Q_DEFAULT, R_DEFAULT, rho=0.5)
     np.testing.assert_array_equal(d.V, 0.5 * np.eye(4))
-    L_ref, _, _ = control.lqe(plant.A, plant.Bw, plant.C1, plant.W, 0.5 * np.eye(4))
+    L_ref, _, _ = control.lqe(plant.A, plant.Bw, plant.C1, plant.W, 0.5 * np.eye(4),
+                             method="scipy")
     np.testing.assert_allclose(d.L, L_ref, rtol=1e-7, atol=1e-9 * np.abs(L_ref).max())
 
 
@@ -208,8 +219,12 @@ def test_any_positive_weights_give_control_lqr_gain_and_stable_loop(weights, r):
     d = design_lqg(pl, Q, R, rho=1e-6)
     Qx, N = pl.C2.T @ Q @ pl.C2, pl.C2.T @ Q @ pl.D
     Rx = R + pl.D.T @ Q @ pl.D
-    K_ref, _, _ = control.lqr(pl.A, pl.Bu, 0.5 * (Qx + Qx.T), 0.5 * (Rx + Rx.T), N)
-    np.testing.assert_allclose(d.K, K_ref, rtol=1e-6, atol=1e-8 * np.abs(K_ref).max())
+    K_ref, _, _ = control.lqr(pl.A, pl.Bu, 0.5 * (Qx + Qx.T), 0.5 * (Rx + Rx.T), N,
+                              method="scipy")
+    # python-control's solution is the less accurate of the two (its Riccati residual is
+    # up to 1e-12 against ours at rounding, test_riccati): agreement within its accuracy
+    np.testing.assert_allclose(d.K, K_ref, rtol=1e-5, atol=1e-7 * np.abs(K_ref).max())
+    assert _care_residual(pl.A, pl.Bu, Qx, Rx, N, d.P) < 1e-13
     assert np.max(np.linalg.eigvals(closed_loop(pl, d).A).real) < 0
 
 

@@ -45,6 +45,8 @@ from flexrail.runtime.blocks import complete_system
 from flexrail.runtime.exact import LinearController
 from flexrail.runtime.lqg import LQGDesign, Plant, design_lqg
 from flexrail.runtime.model import VehicleSystems
+from flexrail.runtime.riccati import care, dare
+from flexrail.runtime.scaling import Scaling
 
 __all__ = ["DEFAULT_DT", "ControllerDesign", "design_plant", "lqg_weights",
            "continuous_controller", "discrete_lqg", "balanced_truncation", "design_controller"]
@@ -111,25 +113,26 @@ def exogenous_lqr(plant: Plant, Q, R, n_vehicle: int) -> np.ndarray:
     (the feedforward of the previewed track), the same gain as the full Riccati equation
     at a fraction of its cost.  With cross term N = C_2ᵀQD and R_x = R + DᵀQD.
     """
-    A, Bu, C2, D = plant.A, plant.Bu, plant.C2, plant.D
     nx = n_vehicle
-    if np.any(Bu[nx:]) or np.any(A[nx:, :nx]) or np.any(C2[:, nx:]):
+    if np.any(plant.Bu[nx:]) or np.any(plant.A[nx:, :nx]) or np.any(plant.C2[:, nx:]):
         raise DesignError("the design model's track states are not exogenous")
     Q, R = np.asarray(Q, dtype=float), np.asarray(R, dtype=float)
+    # posed in scaled variables (exact powers of two: flexrail.runtime.scaling)
+    sc = Scaling.for_design(plant.A, plant.Bw, plant.W, Q, R, np.ones(len(plant.measurements)),
+                            plant.D)
+    A, _, Bu, _, _, C2, D = sc.matrices(plant.A, plant.Bw, plant.Bu, plant.C1, plant.D1,
+                                        plant.C2, plant.D)
+    Q, R, _, _ = sc.weights(Q, R, np.ones(len(plant.measurements)), plant.W)
     Ax, Axw, Aw, B = A[:nx, :nx], A[:nx, nx:], A[nx:, nx:], Bu[:nx]
     Cx = C2[:, :nx]
     Qx, Nx, Rx = Cx.T @ Q @ Cx, Cx.T @ Q @ D, R + D.T @ Q @ D
-    try:
-        Px = scipy.linalg.solve_continuous_are(Ax, B, 0.5 * (Qx + Qx.T), Rx, s=Nx)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise DesignError(f"no stabilising solution of the regulator Riccati equation "
-                          f"({exc})") from None
-    Kx = np.linalg.solve(Rx, B.T @ Px + Nx.T)
+    sol = care(Ax, B, 0.5 * (Qx + Qx.T), Rx, Nx, "regulator")
+    Px, Kx = sol.X, sol.K
     Acl = Ax - B @ Kx
     if np.max(np.linalg.eigvals(Acl).real) >= 0.0:
         raise DesignError("no stabilising solution of the regulator Riccati equation")
     Pxw = scipy.linalg.solve_sylvester(Acl.T, Aw, -Px @ Axw)
-    return np.hstack([Kx, np.linalg.solve(Rx, B.T @ Pxw)])
+    return sc.regulator(np.hstack([Kx, np.linalg.solve(Rx, B.T @ Pxw)]))
 
 
 def lqg_controller(plant: Plant, K: np.ndarray, L: np.ndarray, name: str = "lqg"
@@ -181,32 +184,35 @@ def discrete_lqg(plant: Plant, Q, R, V, dt: float, name: str = "lqg_discrete"
     dt = float(dt)
     if not (np.isfinite(dt) and 0.0 < dt <= 0.1):
         raise ParameterError("dt", dt, "a sample time in (0, 0.1] s")
-    A, Bu, Bw, C1, D1 = plant.A, plant.Bu, plant.Bw, plant.C1, plant.D1
-    n, m = Bu.shape
-    Q, R = np.asarray(Q, dtype=float), np.asarray(R, dtype=float)
-    CD = np.hstack([plant.C2, plant.D])
+    n, m = plant.Bu.shape
+    # posed in scaled variables (exact powers of two: flexrail.runtime.scaling)
+    V = np.broadcast_to(np.asarray(V, dtype=float), (plant.C1.shape[0],))
+    sc = Scaling.for_design(plant.A, plant.Bw, plant.W, Q, R, V, plant.D)
+    A, Bw, Bu, C1, D1, C2, D = sc.matrices(plant.A, plant.Bw, plant.Bu, plant.C1, plant.D1,
+                                          plant.C2, plant.D)
+    Q, R, Vs, W = sc.weights(Q, R, V, plant.W)
+    CD = np.hstack([C2, D])
     M = CD.T @ Q @ CD
     M[n:, n:] += R
     Md, Psi = _van_loan_cost(A, Bu, M, dt)
     Phi, Gu = Psi[:n, :n], Psi[:n, n:]
     Qd, Nd, Rd = Md[:n, :n], Md[:n, n:], Md[n:, n:]
-    Wd = _van_loan_noise(A, Bw @ np.asarray(plant.W) @ Bw.T, dt)
-    Vd = np.diag(np.broadcast_to(np.asarray(V, dtype=float), (C1.shape[0],))) / dt
+    Wd = _van_loan_noise(A, Bw @ W @ Bw.T, dt)
+    Vd = Vs / dt
     try:
-        X = scipy.linalg.solve_discrete_are(Phi, Gu, Qd, Rd, s=Nd)
-        S = scipy.linalg.solve_discrete_are(Phi.T, C1.T, Wd, Vd)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise DesignError(f"no stabilising solution of the discrete Riccati equations at "
-                          f"dt = {dt:g} s ({exc})") from None
-    K = np.linalg.solve(Rd + Gu.T @ X @ Gu, Gu.T @ X @ Phi + Nd.T)
+        K = dare(Phi, Gu, Qd, Rd, Nd, "regulator").K
+        S = dare(Phi.T, C1.T, Wd, Vd, None, "estimator").X
+    except DesignError as exc:
+        raise DesignError(f"{exc} at dt = {dt:g} s") from None
     L = Phi @ S @ C1.T @ np.linalg.inv(C1 @ S @ C1.T + Vd)
     for what, Acl in (("regulator", Phi - Gu @ K), ("estimator", Phi - L @ C1)):
         rho = float(np.max(np.abs(np.linalg.eigvals(Acl))))
         if not rho < 1.0:
             raise DesignError(f"the discrete {what} at dt = {dt:g} s is not stable "
                               f"(spectral radius {rho:.6g})")
-    Ad = Phi - Gu @ K - L @ (C1 - D1 @ K)
-    return LinearController(Ad, L, -K, np.zeros((m, C1.shape[0])), plant.measurements,
+    Ad = sc._map(Phi - Gu @ K - L @ (C1 - D1 @ K), 1.0 / sc.x, 1.0 / sc.x)
+    return LinearController(Ad, sc.estimator(L), -sc.regulator(K),
+                            np.zeros((m, C1.shape[0])), plant.measurements,
                             plant.control_inputs, dt, name,
                             tuple(f"xhat_{s}" for s in plant.states))
 
@@ -226,7 +232,11 @@ def balanced_truncation(ctrl: LinearController, order: int) -> tuple[LinearContr
     if not ctrl.is_stable:
         raise DesignError(f"the controller {ctrl.name} is not stable: balanced truncation of "
                           f"an unstable controller is not supported (use controller_states = 0)")
-    A, B, C = ctrl.A, ctrl.B, ctrl.C
+    # Gramians in LAPACK's balanced coordinates (a power-of-two similarity, exact), where
+    # the Lyapunov solves lose the fewest digits; x = D xb
+    _, (dscale, _) = scipy.linalg.matrix_balance(ctrl.A, permute=False, separate=True)
+    A = ctrl.A / dscale[:, None] * dscale[None, :]
+    B, C = ctrl.B / dscale[:, None], ctrl.C * dscale[None, :]
     Wc = scipy.linalg.solve_continuous_lyapunov(A, -B @ B.T)
     Wo = scipy.linalg.solve_continuous_lyapunov(A.T, -C.T @ C)
 
@@ -242,6 +252,13 @@ def balanced_truncation(ctrl: LinearController, order: int) -> tuple[LinearContr
     S = np.diag(hsv[:r] ** -0.5)
     T = Lc @ Vt[:r].T @ S          # x = T xr
     Ti = S @ U[:, :r].T @ Lo.T     # xr = Ti x
+    # the SVD fixes each balanced state up to its sign: make the largest entry of each
+    # row of the reduced B positive, so that the realisation is the same on every machine
+    Br = Ti @ B
+    sign = np.sign(Br[np.arange(r), np.argmax(np.abs(Br), axis=1)])
+    sign[sign == 0.0] = 1.0
+    T, Ti = dscale[:, None] * T * sign[None, :], Ti * sign[:, None] / dscale[None, :]
+    A, B, C = ctrl.A, ctrl.B, ctrl.C
     red = LinearController(Ti @ A @ T, Ti @ B, C @ T, ctrl.D, ctrl.sensors, ctrl.actuators,
                            None, f"{ctrl.name}_bt{r}")
     return red, hsv

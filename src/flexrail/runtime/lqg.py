@@ -22,6 +22,7 @@ import numpy as np
 import scipy.linalg
 
 from flexrail.errors import DesignError, ParameterError
+from flexrail.runtime.scaling import Scaling
 
 if TYPE_CHECKING:  # imported where used: python-control loads slowly
     import control
@@ -114,14 +115,9 @@ def _check_pbh(A, B, names=None, dual: bool = False) -> None:
 
 
 def _solve_are(which: str, A, B, Q, R, S=None) -> np.ndarray:
-    failure = f"no stabilising solution of the {which} Riccati equation"
-    try:
-        X = scipy.linalg.solve_continuous_are(A, B, Q, R, s=S)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise DesignError(f"{failure} ({exc})") from None
-    if not np.all(np.isfinite(X)):
-        raise DesignError(f"{failure} (non-finite solution)")
-    return 0.5 * (X + X.T)
+    """The stabilising solution, Newton-refined (:func:`flexrail.runtime.riccati.care`)."""
+    from flexrail.runtime.riccati import care
+    return care(A, B, Q, R, S, which).X
 
 
 def _check_stable(which: str, Acl: np.ndarray) -> None:
@@ -375,8 +371,14 @@ def design_lqg(plant: Plant, Q, R, rho) -> LQGDesign:
                                 f"output, {', '.join(plant.performance)})"), definite=False)
     R = _symmetric("R", _matrix("R", R, m, m, f" (one row and column per actuator, "
                                 f"{', '.join(plant.control_inputs)})"), definite=True)
-    K, P = lqr_gain(plant.A, plant.Bu, plant.C2, plant.D, Q, R, plant.states)
-    L, S = kalman_gain(plant.A, plant.Bw, plant.C1, plant.W, V, plant.states)
+    # posed in scaled variables (exact powers of two), solved there, mapped back
+    sc = Scaling.for_design(plant.A, plant.Bw, plant.W, Q, R, V, plant.D)
+    As, Bws, Bus, C1s, _, C2s, Ds = sc.matrices(plant.A, plant.Bw, plant.Bu, plant.C1,
+                                                plant.D1, plant.C2, plant.D)
+    Qs, Rs, Vs, Ws = sc.weights(Q, R, V, plant.W)
+    Ks, Ps = lqr_gain(As, Bus, C2s, Ds, Qs, Rs, plant.states)
+    Ls, Ss = kalman_gain(As, Bws, C1s, Ws, Vs, plant.states)
+    K, P, L, S = sc.regulator(Ks), sc.cost(Ps), sc.estimator(Ls), sc.covariance(Ss)
     A, Bu = plant.A, plant.Bu
     return LQGDesign(K=K, L=L, P=P, S=S, Q=Q, R=R, V=V, W=np.array(plant.W),
                      Ac=A - Bu @ K - L @ (plant.C1 - plant.D1 @ K), Bc=L,
