@@ -59,3 +59,16 @@ def sibling_with_links(tmp_path: Path) -> Path:
     os.link(d / "data.txt", d / "hard")
     os.mkfifo(d / "fifo")
     return d
+
+
+def same_generated_file(rel: str, old: str | bytes, new: str | bytes) -> bool:
+    """Symbolic output byte for byte; the numerically designed controller (its .c, .h and
+    the example quoting its design hash) within DESIGN.md's 1e-9 of each table's scale,
+    the text around the tables exact."""
+    from flexrail.emit.check import CONTROLLER_TOL, NUMERIC_FILES, table_distance
+    if old == new:
+        return True
+    if not NUMERIC_FILES.fullmatch(rel):
+        return False
+    as_text = (lambda t: t.decode("utf-8") if isinstance(t, bytes) else t)
+    return table_distance(as_text(old), as_text(new)) <= CONTROLLER_TOL

@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 from cbuild import COMMITTED, COMPILERS, GCC, GXX, SANITIZE, STRICT, run, write_sources
-from conftest import generated, generated_with_controller
+from conftest import generated, generated_with_controller, same_generated_file
 
 OBJDUMP = shutil.which("objdump")
 TABLE_III = ("az_center", "pitch_acc", "travel_front", "travel_rear")
@@ -305,7 +305,8 @@ def test_committed_controller_files_are_current():
     if not (COMMITTED / "flexrail_lqg.c").exists():
         pytest.skip("generated/c/flexrail_lqg.c is not committed yet (run `flexrail generate`)")
     for name in ("flexrail_lqg.h", "flexrail_lqg.c"):
-        assert (COMMITTED / name).read_text(encoding="utf-8") == c_files()[name], \
+        assert same_generated_file(f"c/{name}", (COMMITTED / name).read_text(encoding="utf-8"),
+                                   c_files()[name]), \
             f"generated/c/{name} differs from a fresh render: run `flexrail generate`"
 
 

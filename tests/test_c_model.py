@@ -23,7 +23,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from scipy import linalg
 
 from cbuild import COMMITTED, COMPILERS, GCC, GXX, SANITIZE, STRICT, run, write_sources
-from conftest import generated, generated_with_controller
+from conftest import generated, generated_with_controller, same_generated_file
 from test_model_vs_reference import vehicle_parameters
 
 RTOL = 1e-12
@@ -481,7 +481,8 @@ def test_committed_generated_c_is_current():
         pytest.skip("generated/c is not committed yet (run `flexrail generate`)")
     files = generated_with_controller()[1]      # what `flexrail generate` writes
     for name, text in {rel[2:]: v for rel, v in files.items() if rel.startswith("c/")}.items():
-        assert (COMMITTED / name).read_text(encoding="utf-8") == text, \
+        assert same_generated_file(f"c/{name}", (COMMITTED / name).read_text(encoding="utf-8"),
+                                   text), \
             f"generated/c/{name} differs from a fresh render: run `flexrail generate`"
 
 

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+from conftest import same_generated_file
 from flexrail import manifest
 from flexrail.cli import main
 
@@ -41,7 +43,43 @@ def test_generate_writes_the_same_bytes_as_committed(tmp_path, capsys):
     assert main(["generate", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "8.5024 Hz" in text and "passive vehicle eigenvalues" in text
-    assert _snapshot(out) == _snapshot(GENERATED)
+    new, committed = _snapshot(out), _snapshot(GENERATED)
+    assert sorted(new) == sorted(committed)
+    changed = [rel for rel in new if new[rel] != committed[rel] and rel != manifest.NAME]
+    assert set(changed) <= {"c/flexrail_lqg.c", "c/flexrail_lqg.h", "c/example_main.c"}
+    assert all(same_generated_file(rel, committed[rel], new[rel]) for rel in changed), changed
+    # another BLAS: the manifest lists the controller's files as they are here, the rest
+    # exactly as committed
+    listed = {k: json.loads(v)["files"] for k, v in (("new", new[manifest.NAME]),
+                                                     ("old", committed[manifest.NAME]))}
+    assert {k: v for k, v in listed["new"].items() if k not in changed} == \
+        {k: v for k, v in listed["old"].items() if k not in changed}
+
+
+def test_generate_over_an_agreeing_controller_leaves_it_alone(tmp_path, capsys):
+    """Regenerating on another machine does not rewrite a controller that agrees within
+    1e-9 of each table's scale; one that differs by more is rewritten."""
+    out = tmp_path / "generated"
+    shutil.copytree(GENERATED, out)
+    path = out / "c" / "flexrail_lqg.c"
+    text = path.read_text()
+    table = text.index("flexrail_lqg_Ad[")
+    first = re.search(r"-?\d+\.\d+(e-?\d+)?", text[table:])
+    scale = max(abs(float(v)) for v in re.findall(
+        r"-?\d+\.\d+(?:e-?\d+)?", text[table:text.index("};", table)]))
+    for shift, kept in ((1e-11, True), (1e-7, False)):
+        value = float(first.group(0)) + shift * scale
+        edited = text[:table + first.start()] + repr(value) + text[table + first.end():]
+        path.write_text(edited)
+        listed = out / manifest.NAME
+        doc = json.loads(listed.read_text())
+        doc["files"]["c/flexrail_lqg.c"] = manifest.sha256(path.read_bytes())
+        listed.write_text(json.dumps(doc, indent=1) + "\n")
+        assert main(["generate", "--out", str(out)]) == 0
+        said = capsys.readouterr().out
+        assert (path.read_text() == edited) is kept, shift
+        assert ("were kept" in said) is kept
+        assert main(["generate", "--check", "--out", str(out)]) == 0
 
 
 def _write(tmp_path, text):

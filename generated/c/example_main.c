@@ -13,7 +13,7 @@
  *
  * The controlled vehicle runs on the same track (the same seed gives the same gamma
  * samples). Every FLEXRAIL_LQG_DT seconds (sample and hold; the controller of
- * flexrail_lqg.h, design hash caf1a2f499904b03, dt = 0.001 s):
+ * flexrail_lqg.h, design hash 1ceaa8172d0e2df9, dt = 0.001 s):
  *   1. u[k] = flexrail_lqg_output(): the forces that act from now until the next sample;
  *   2. y[k] = C1 x + D1 u[k] + theta[k], with theta white sensor noise of the intensities
  *      the design assumed (flexrail_lqg_sensor_noise; samples of variance

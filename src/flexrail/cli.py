@@ -155,13 +155,18 @@ def cmd_generate(args) -> int:
               f"parameters", file=sys.stderr)
     if args.check:
         return _check(files, out)
-    write(files, out)
+    from flexrail.emit.check import CONTROLLER_TOL, settle
+    settled = settle(files, out)
+    kept = dlqg is not None and settled[f"c/{prefix}_lqg.c"] != files[f"c/{prefix}_lqg.c"]
+    write(settled, out)
     print(f"wrote {len(files)} files to {out}/ (content hash {ir.to_context()['content_hash']})")
     from flexrail.runtime.summary import model_summary
     print(model_summary(ir.vehicle.states, ir.modes, ir.vehicle.matrices["A"]))
     if dlqg is not None:
         print(f"LQG controller: c/{prefix}_lqg.h, .c, sampled every {dlqg.dt:g} s "
-              f"(design hash {dlqg.design_hash})")
+              f"(design hash {dlqg.design_hash}" + (
+                  f"; the files on disk agree within {CONTROLLER_TOL:g} of each table's "
+                  f"scale and were kept)" if kept else ")"))
     return 0
 
 

@@ -2,9 +2,14 @@
 
 Files derived symbolically must be byte-identical.  The LQG controller's tables are the
 result of a numerical design (Riccati equations, a matrix exponential): their last digits
-depend on the LAPACK build, so for those two files the text outside the tables (and the
-design hash, which hashes the coefficients) must match exactly while each coefficient
-must agree within ``CONTROLLER_RTOL`` of the largest magnitude in its table.
+depend on the BLAS and LAPACK that computed them (DESIGN.md, "Generated files").  The
+design is posed well-conditioned and agrees across OpenBLAS kernels to ~1e-13 of each
+table's largest entry; the files that carry it (the controller's ``.c`` and ``.h`` and the
+example, which quotes its design hash) are therefore compared as numbers: the text around
+the tables must match exactly (the design hash, which hashes the coefficients, masked),
+and each coefficient must agree within ``CONTROLLER_TOL`` of the largest magnitude in
+its table.  :func:`settle` keeps such files as they are on disk, so that regenerating on
+another machine does not rewrite them.
 """
 
 from __future__ import annotations
@@ -18,8 +23,8 @@ from typing import Mapping
 
 from flexrail import manifest
 
-NUMERIC_FILES = re.compile(r"c/[A-Za-z]\w*_lqg\.[ch]")     # c/<prefix>_lqg.c, .h
-CONTROLLER_RTOL = 1e-6
+NUMERIC_FILES = re.compile(r"c/(?:[A-Za-z]\w*_lqg\.[ch]|example_main\.c)")
+CONTROLLER_TOL = 1e-9      # of each table's largest entry (DESIGN.md)
 
 _TABLE = re.compile(r"(=\s*\{)([^{}]*)(\};)")
 _NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
@@ -38,20 +43,51 @@ def _split(text: str) -> tuple[str, list[list[float]]]:
     return _DESIGN_HASH.sub(lambda m: m.group(1) + "<hash>", masked), tables
 
 
-def numerically_equal(old: str, new: str, rtol: float = CONTROLLER_RTOL) -> bool:
-    """Same text around the tables, tables of the same length agreeing within ``rtol``."""
+def table_distance(old: str, new: str) -> float:
+    """The largest difference of a coefficient, relative to its table's largest entry,
+    between two renders whose text around the tables is the same; inf when the text
+    differs, or the tables differ in number or length."""
     (t_old, tab_old), (t_new, tab_new) = _split(old), _split(new)
     if t_old != t_new or len(tab_old) != len(tab_new):
-        return False
+        return float("inf")
+    worst = 0.0
     for a, b in zip(tab_old, tab_new):
         if len(a) != len(b):
-            return False
-        # each entry within rtol of itself, plus a floor of 1e-3 rtol of the table's
-        # scale for entries that are round-off zeros (a table spans many decades)
+            return float("inf")
         scale = max((abs(v) for v in a + b), default=0.0)
-        if any(abs(x - y) > rtol * (abs(y) + 1e-3 * scale) for x, y in zip(a, b)):
-            return False
-    return True
+        diff = max((abs(x - y) for x, y in zip(a, b)), default=0.0)
+        if diff:
+            worst = max(worst, diff / scale)
+    return worst
+
+
+def numerically_equal(old: str, new: str, tol: float = CONTROLLER_TOL) -> bool:
+    """Same text around the tables, each coefficient within ``tol`` of its table's scale."""
+    return table_distance(old, new) <= tol
+
+
+def _settled(files: Mapping[str, str], out: Path) -> dict[str, str]:
+    """``files`` with the numerically designed files replaced by those on disk where all
+    of them agree within :data:`CONTROLLER_TOL` (all or none: the example quotes the
+    controller's design hash), and the manifest re-rendered to match."""
+    numeric = [rel for rel in files if NUMERIC_FILES.fullmatch(rel)]
+    on_disk = {rel: _read_text(out / rel) for rel in numeric}
+    if not numeric or any(on_disk[rel] is None or not numerically_equal(on_disk[rel], files[rel])
+                          for rel in numeric):
+        return dict(files)
+    effective = {**files, **on_disk}
+    if manifest.NAME in files:
+        doc = json.loads(files[manifest.NAME])
+        effective[manifest.NAME] = manifest.render(
+            {k: v for k, v in effective.items() if k != manifest.NAME}, doc["_generated"],
+            doc["generator"]["version"], doc["generator"]["content_hash"])
+    return effective
+
+
+def settle(files: Mapping[str, str], out: str | Path) -> dict[str, str]:
+    """What to write into ``out``: ``files``, except that a controller on disk that agrees
+    with the one designed now within :data:`CONTROLLER_TOL` is kept as it is."""
+    return _settled(files, Path(out))
 
 
 def _read_text(path: Path) -> str | None:
@@ -76,8 +112,8 @@ def differences(files: Mapping[str, str], out: str | Path) -> list[str]:
     out = Path(out)
     summary: list[str] = []      # one line per missing, changed or extra file
     diffs: list[str] = []        # the unified diffs of the changed ones
-    effective = dict(files)
-    for rel, text in files.items():
+    effective = _settled(files, out)
+    for rel, text in effective.items():
         if rel == manifest.NAME:
             continue
         path = out / rel
@@ -87,9 +123,6 @@ def differences(files: Mapping[str, str], out: str | Path) -> list[str]:
             continue
         if old == text:
             continue
-        if NUMERIC_FILES.fullmatch(rel) and numerically_equal(old, text):
-            effective[rel] = old
-            continue
         summary.append(f"changed: {path}\n")
         diffs.extend(difflib.unified_diff(
             old.splitlines(keepends=True), text.splitlines(keepends=True),
@@ -97,10 +130,7 @@ def differences(files: Mapping[str, str], out: str | Path) -> list[str]:
     on_disk = None
     if manifest.NAME in files:
         path = out / manifest.NAME
-        new_doc = json.loads(files[manifest.NAME])
-        want = manifest.render({k: v for k, v in effective.items() if k != manifest.NAME},
-                               new_doc["_generated"], new_doc["generator"]["version"],
-                               new_doc["generator"]["content_hash"])
+        want = effective[manifest.NAME]
         old = _read_text(path)
         if old is None:
             summary.append(f"missing: {path}\n")
