@@ -178,7 +178,13 @@ def test_kill_9_of_the_real_commands_at_random_instants(tmp_path, sibling):
     """flexrail generate over another model, and flexrail run, killed twice each at
     random instants of their life; then each runs to the end."""
     out = tmp_path / "model"
-    old, new = generated(1, 1)[2], folder_files(GENERATED)
+    # "new" is what generate makes on this machine: the committed folder agrees with it
+    # byte for byte in its symbolic files and within 1e-9 in the controller's (test_cli)
+    ref = tmp_path / "reference"
+    made = subprocess.run(flexrail("generate", "--out", str(ref)), cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+    assert made.returncode == 0, made.stderr
+    old, new = generated(1, 1)[2], folder_files(ref)
     run_child({"kind": "model", "files": old, "out": str(out)}, tmp_path / "j.json", None)
     versions = {rel: {old.get(rel), new.get(rel)} - {None} for rel in set(old) | set(new)}
     before = checksums(sibling)

@@ -260,6 +260,7 @@ def cmd_export_controller(args) -> int:
         check_output_folder(args.out)
     from flexrail.runtime.controller import controller_context, design_default, export_design
     from flexrail.runtime.controller_file import controller_document
+    from flexrail.runtime.design import design_accuracy
     from flexrail.runtime.exact import exact_rms, improvement
     from flexrail.runtime.model import load_model, systems
     model = load_model(args.model)
@@ -277,7 +278,10 @@ def cmd_export_controller(args) -> int:
             "sensor_noise": design.sensor_noise,
             "operating_point": {"speed_kmh": params.speed_kmh,
                                 "spectrum": params.spectrum.name, "modes": params.modes},
-            "model_content_hash": model.content_hash, "c_design_hash": dlqg.design_hash})
+            "model_content_hash": model.content_hash, "c_design_hash": dlqg.design_hash,
+            "accuracy": {**design_accuracy(params, design), "what": (
+                "spread of each table, relative to its largest entry, when the design "
+                "model is perturbed by 1e-15 of each entry: the digits that are data")}})
         from flexrail.emit import write_file
         write_file(args.json, json.dumps(doc, indent=1) + "\n")
         print(f"wrote {args.json} ({doc['format']}, design hash {doc['design']['design_hash']})")

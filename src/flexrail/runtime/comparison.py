@@ -78,6 +78,7 @@ class Comparison:
     speeds: list = field(default_factory=list)
     notes: list = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
+    accuracy: dict[str, float] = field(default_factory=dict)   # design_accuracy
 
     @property
     def cases(self) -> tuple[str, ...]:
@@ -170,6 +171,8 @@ def _compare(params, model, settings, progress) -> Comparison:
     model = model or load_model()
     sys = systems(model, params)
     design = design_default(params, sys, settings.dt)
+    from flexrail.runtime.design import design_accuracy
+    accuracy = design_accuracy(params, design)
     step("design", t0)
     veh, trk = sys.exact_vehicle(), sys.track
     V = design.sensor_noise
@@ -245,7 +248,7 @@ def _compare(params, model, settings, progress) -> Comparison:
                       {k: simulation_rms(sims[k]) for k in sims},
                       {k: maxabs(sims[k]) for k in sims}, comfort_idx, f, psd, welch,
                       response, sims, bending_frequency(sys), sky, front, speeds, notes,
-                      timings)
+                      timings, accuracy)
 
 
 @dataclass(frozen=True)
@@ -308,7 +311,8 @@ def results_document(c: Comparison, figures: list[str]) -> dict[str, Any]:
                        "discrete_states": None if c.design.discrete is None
                        else c.design.discrete.n_states,
                        "discrete_stable": None if c.design.discrete is None
-                       else c.design.discrete.is_stable},
+                       else c.design.discrete.is_stable,
+                       "accuracy": dict(c.accuracy)},
         "front": [{"az_center": e.improvement.get("az_center"),
                    "pitch_acc": e.improvement.get("pitch_acc")} for e in c.front],
         "speeds": [{"speed_kmh": r.speed_kmh, "fixed": r.fixed, "retuned": r.retuned,

@@ -49,7 +49,8 @@ from flexrail.runtime.riccati import care, dare
 from flexrail.runtime.scaling import Scaling
 
 __all__ = ["DEFAULT_DT", "ControllerDesign", "design_plant", "lqg_weights",
-           "continuous_controller", "discrete_lqg", "balanced_truncation", "design_controller"]
+           "continuous_controller", "discrete_lqg", "balanced_truncation", "design_controller",
+           "design_accuracy"]
 
 DEFAULT_DT = 1e-3     # s, the sample time of the shipped discrete controller
 
@@ -267,7 +268,19 @@ def balanced_truncation(ctrl: LinearController, order: int) -> tuple[LinearContr
 def design_controller(params: Parameters, sys: VehicleSystems, dt: float | None = DEFAULT_DT
                       ) -> ControllerDesign:
     """The LQG of ``params.lqg`` on its design model: continuous (reduced if asked) and
-    discrete at ``dt`` (None: no discrete controller)."""
+    discrete at ``dt`` (None: no discrete controller).
+
+    Computed with one BLAS thread: the design is reproducible to ~1e-13 of each table's
+    scale across kernels, and to the last bit in every process of one machine, whatever
+    thread count the caller runs with (a multi-threaded BLAS sums in another order).
+    """
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1):
+        return _design_controller(params, sys, dt)
+
+
+def _design_controller(params: Parameters, sys: VehicleSystems, dt: float | None
+                       ) -> ControllerDesign:
     order = params.lqg.design_pade_order
     plant = design_plant(sys, order)
     Q, R, V = lqg_weights(params, plant)
@@ -288,3 +301,49 @@ def design_controller(params: Parameters, sys: VehicleSystems, dt: float | None 
         desc += (f"; Kalman filter designed for {params.lqg.kalman_noise_scale:g} x the "
                  f"sensor noise")
     return ControllerDesign(cont, disc, plant, lqg, order, weights, desc)
+
+
+def _perturbed(plant: Plant, rel: float, seed: int) -> Plant:
+    """``plant`` with every entry of A, Bw, Bu, C1, D1, C2 and D moved by ±``rel`` of
+    itself (random signs, seeded)."""
+    from dataclasses import replace
+    rng = np.random.default_rng(seed)
+    moved = {k: np.asarray(getattr(plant, k)) * (1.0 + rel * rng.choice(
+        (-1.0, 1.0), size=np.shape(getattr(plant, k))))
+        for k in ("A", "Bw", "Bu", "C1", "D1", "C2", "D")}
+    return replace(plant, **moved)
+
+
+def _table_spread(a: LinearController, b: LinearController) -> float:
+    """Largest difference of an entry of A, B, C, relative to its table's largest entry."""
+    worst = 0.0
+    for k in ("A", "B", "C"):
+        x, y = np.asarray(getattr(a, k)), np.asarray(getattr(b, k))
+        scale = max(float(np.max(np.abs(x), initial=0.0)), np.finfo(float).tiny)
+        worst = max(worst, float(np.max(np.abs(x - y), initial=0.0)) / scale)
+    return worst
+
+
+def design_accuracy(params: Parameters, design: ControllerDesign, rel: float = 1e-15,
+                    seed: int = 0) -> dict[str, float]:
+    """How many digits of the design's tables are data, not rounding: the spread of each
+    controller's tables (relative to each table's largest entry) when the design model
+    is perturbed by ``rel`` of each entry, the size of a rounding error of the inputs.
+
+    A condition estimate by experiment: a well-posed design moves by about ``rel``
+    times its condition number, and the tables printed with 12 digits are reproducible
+    across BLAS kernels to about this figure (DESIGN.md, "Generated files").
+    """
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1):
+        plant = _perturbed(design.plant, rel, seed)
+        Q, R, V = lqg_weights(params, plant)
+        out = {}
+        cont = continuous_controller(design_lqg(plant, Q, R, V))
+        if params.lqg.controller_states:
+            cont, _ = balanced_truncation(cont, params.lqg.controller_states)
+        out["continuous"] = _table_spread(design.continuous, cont)
+        if design.discrete is not None:
+            disc = discrete_lqg(plant, Q, R, V, design.discrete.dt)
+            out["discrete"] = _table_spread(design.discrete, disc)
+    return out

@@ -280,6 +280,33 @@ def _cpu_count() -> int:
         return os.cpu_count() or 1
 
 
+FIXED_FILE = "fixed-controller.json"     # the sweep's fixed controller, as designed once
+
+
+def _fixed_document(ctrl) -> str:
+    from flexrail.runtime.controller_file import controller_document
+    doc = controller_document(ctrl, None, {"model": ctrl.name, "role": "the sweep's fixed "
+                                           "controller, designed once at the base point"})
+    return json.dumps(doc, indent=1, sort_keys=True, allow_nan=False) + "\n"
+
+
+def _with_fixed_of(out: Path, p: SweepPlan, resume: bool) -> SweepPlan:
+    """On --resume, the fixed controller the interrupted sweep used (its bits, from
+    ``fixed-controller.json``), not one designed again in this process: a design is
+    reproducible to ~1e-13, a table only to its last bit."""
+    path = out / FIXED_FILE
+    if not (resume and p.spec.fixed == "default" and path.exists()):
+        return p
+    from dataclasses import replace
+
+    from flexrail.runtime.sweep import load_controller_json
+    fixed = load_controller_json(path)
+    if (fixed.sensors, fixed.actuators) != (p.context.fixed.sensors, p.context.fixed.actuators):
+        raise FlexrailError(f"{path}: its sensors or actuators are not this sweep's; use "
+                            f"another --out")
+    return replace(p, context=replace(p.context, fixed=fixed))
+
+
 def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
               dask: str | None = None, resume: bool = False, progress: bool = True,
               write_figures: bool = True,
@@ -309,7 +336,11 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
             import distributed  # noqa: F401
         except ImportError:
             raise FlexrailError(DASK_HINT) from None
-    write({"sweep.json": header_text}, out)
+    p = _with_fixed_of(out, p, resume)
+    files = {"sweep.json": header_text}
+    if p.context.fixed is not None and p.spec.fixed == "default":
+        files[FIXED_FILE] = _fixed_document(p.context.fixed)
+    write(files, out)
     done = _read_done(out, p.columns) if resume else {}
     todo = [i for i in range(len(p.points)) if i not in done]
     t0 = time.perf_counter()

@@ -23,7 +23,12 @@ def format_tables(c: Comparison) -> str:
              f"(continuous, {d.continuous.n_states} states)"
              + ("" if d.discrete is None else
                 f" and {'stable' if d.discrete.is_stable else 'UNSTABLE'} (1 ms discrete, "
-                f"{d.discrete.n_states} states)"), ""]
+                f"{d.discrete.n_states} states)")]
+    if c.accuracy:
+        lines.append("  its tables are reproducible to " + ", ".join(
+            f"{v:.0e} ({k})" for k, v in c.accuracy.items()) + " of each table's largest "
+            "entry (spread under a 1e-15 perturbation of the design model)")
+    lines += [""]
     lines += ["Table III  RMS responses on the EXACT-DELAY plant (wheel delays e^-s*zeta exact;"
               " method error " + ", ".join(f"{LABELS[k]} {c.error[k]:.0e}" for k in cases) + ")"]
     head = f"{'output':<14}{'unit':<8}" + "".join(f"{LABELS[k]:>11}" for k in cases)
