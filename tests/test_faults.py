@@ -236,3 +236,37 @@ def test_a_closed_pipe_ends_quietly(tmp_path):
     assert proc.stdout.startswith("wrote ")
     assert (tmp_path / "err.txt").read_text() == ""
     assert loads_or_refused_in_one_line(out) != "refused"
+
+
+STOP_COMMANDS = {
+    "run": ("run", "--out", "res", "--json", "r.json", "--front", "0"),
+    "generate": ("generate", "--out", "g"),
+    "tune": ("tune", "--maxiter", "3"),
+    "sweep": ("sweep", "robustness", "--out", "sw", "--jobs", "2", "--no-progress"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(STOP_COMMANDS))
+@pytest.mark.parametrize("sig,code,word", [(signal.SIGINT, 130, "interrupted"),
+                                           (signal.SIGTERM, 143, "terminated")])
+def test_a_signal_under_load_is_one_line_and_its_exit_status(tmp_path, name, sig, code, word):
+    """SIGINT (130) or SIGTERM (143) at a random instant of each long command's life, with
+    a competing process keeping both cores busy: one line, and each file old or new."""
+    rng = random.Random(f"{SEED}-{name}-{int(sig)}")
+    burner = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        proc = subprocess.Popen(flexrail(*STOP_COMMANDS[name]), cwd=tmp_path,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(rng.uniform(0.2, 2.5))
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        for b in burner:
+            b.kill()
+            b.wait()
+    said = [line for line in err.splitlines() if not line.startswith("... ")]
+    if proc.returncode == 0:          # it finished before the signal came
+        pytest.skip(f"{name} ended before the signal")
+    assert proc.returncode == code, err
+    assert said == [f"flexrail: {word}"], err
+    assert temporaries(tmp_path) == []

@@ -377,11 +377,6 @@ def cmd_sweep(args) -> int:
         except ImportError:
             raise FlexrailError(DASK_HINT) from None
     p = plan(spec, args.model)
-    import signal
-
-    def _terminate(signum, frame):   # SIGTERM as Ctrl-C: stop the workers, keep the parts
-        raise KeyboardInterrupt
-    signal.signal(signal.SIGTERM, _terminate)
     _progress(f"{len(p.points)} points ({p.context.fixed_label}), spec hash {spec.hash}")
     res = run_sweep(p, args.out, jobs=args.jobs or args.workers, dask=args.dask,
                     resume=args.resume, progress=not args.no_progress,
@@ -418,9 +413,60 @@ def _quiet_stdout() -> None:
         pass
 
 
+class _Stopped(KeyboardInterrupt):
+    """SIGINT or SIGTERM, raised where the interpreter next gets control."""
+
+
+_STOPS = {"SIGINT": (130, "interrupted"), "SIGTERM": (143, "terminated")}
+
+
+def _stop_handlers():
+    """Handlers for SIGINT and SIGTERM that record the signal and raise :class:`_Stopped`
+    once (a second signal while stopping is ignored); returns the list the signals are
+    recorded in and a function that restores the previous handlers."""
+    import signal
+    import threading
+    received: list[str] = []
+    if threading.current_thread() is not threading.main_thread():
+        return received, lambda: None
+
+    def handler(signum, frame):
+        if received:
+            return
+        received.append(signal.Signals(signum).name)
+        raise _Stopped(received[0])
+    previous = {name: signal.signal(getattr(signal, name), handler) for name in _STOPS}
+
+    def restore():
+        for name, old in previous.items():
+            signal.signal(getattr(signal, name), old)
+    return received, restore
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one command: 0 on success; a user mistake or an OS fault is one line on stderr
-    and status 2; Ctrl-C is one line and 130; a closed stdout (``| head``) ends quietly."""
+    and status 2; Ctrl-C is one line and 130, SIGTERM one line and 143 (also when a
+    library swallowed the interrupt); a closed stdout (``| head``) ends quietly."""
+    received, restore = _stop_handlers()
+    try:
+        status = _main(argv, received)
+        if received:          # the interrupt reached code that swallowed it: still stop
+            raise _Stopped(received[0])
+        restore()
+        return status
+    except KeyboardInterrupt:
+        import signal
+        for name in _STOPS:                  # one signal, one line: no second
+            signal.signal(getattr(signal, name), signal.SIG_IGN)
+        code, word = _STOPS.get(received[0] if received else "SIGINT")
+        _error(word)
+        return code          # the handlers stay ignoring: the process is ending
+    except BaseException:
+        restore()
+        raise
+
+
+def _main(argv: Sequence[str] | None, received: list[str]) -> int:
     from flexrail.errors import describe_os_error
     try:
         args = _parser().parse_args(argv)
@@ -438,11 +484,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:
         _error(f"error: {describe_os_error(exc)}")
         return 2
-    except KeyboardInterrupt:
-        import signal
-        signal.signal(signal.SIGINT, signal.SIG_IGN)    # one Ctrl-C, one line: no second
-        _error("interrupted")
-        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover
