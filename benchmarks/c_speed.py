@@ -244,8 +244,8 @@ def lqg_report(ct: dict[str, float], dlqg, cs: dict, cost: dict, peak: float,
         k4 = A @ (x + dt * k3) + B1 * g + B2 @ u
         state["x"] = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
-    from flexrail.runtime.controller import sampled_data_loop
-    from flexrail.runtime.lqg import Plant
+    from flexrail.runtime.control.discrete import sampled_data_loop
+    from flexrail.runtime.plant.system import Plant
     plant = Plant(A=A, Bw=cs["B1"], Bu=B2, C1=C1, D1=D1, C2=cs["C2"], D=cs["D"],
                   W=np.array([[float(cs["W"])]]), states=tuple(f"x{i}" for i in range(nxc)),
                   noise_inputs=("gamma",), control_inputs=dlqg.actuators,
@@ -291,7 +291,7 @@ def main() -> None:
     from flexrail.generation import generated_files
     from flexrail.emit import c, c_controller
     from flexrail.params import load_parameters
-    from flexrail.runtime.controller import controller_context
+    from flexrail.runtime.control.export import controller_context
 
     ir, dlqg, files, note = generated_files(load_parameters(modes=args.modes))
     if dlqg is None:

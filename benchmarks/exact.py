@@ -1,12 +1,12 @@
 """Exact-delay evaluation speed, each beside a named peer measured in the same run.
 
 1. Continuous loop: one exact-delay evaluation (closed form with its error estimate,
-   :func:`flexrail.runtime.exact.exact_rms`) of a 32-state controller (the shipped LQG
+   :func:`flexrail.runtime.plant.exact.exact_rms`) of a 32-state controller (the shipped LQG
    reduced by balanced truncation) beside the Lyapunov evaluation of the same loop on the
-   Padé-12 complete system (:func:`flexrail.runtime.comparison.pade_loop_rms`, the peer),
+   Padé-12 complete system (:func:`flexrail.runtime.report.comparison.pade_loop_rms`, the peer),
    and the quadrature route of the same exact figure.
 2. Sampled-data loop: the shipped 52-state 1 ms discrete LQG, period-averaged exact-delay
-   RMS (:func:`flexrail.runtime.sampled.sampled_exact_rms`) beside
+   RMS (:func:`flexrail.runtime.plant.sampled.sampled_exact_rms`) beside
    ``SampledDataLoop.stationary_rms`` on its Padé-12 design model (one discrete Lyapunov
    equation at the sample instants; not exact in the delays).
 3. ``flexrail tune`` end to end on the exact plant (grid + Nelder-Mead), wall time.
@@ -32,12 +32,13 @@ import time
 from threadpoolctl import threadpool_limits
 
 from flexrail.params import default_parameters
-from flexrail.runtime.comparison import pade_loop_rms
-from flexrail.runtime.controller import DiscreteLQG, design_default, sampled_data_loop
-from flexrail.runtime.design import balanced_truncation, continuous_controller, design_plant
-from flexrail.runtime.exact import exact_rms
+from flexrail.runtime.report.comparison import pade_loop_rms
+from flexrail.runtime.control.design import design_default
+from flexrail.runtime.control.discrete import DiscreteLQG, sampled_data_loop
+from flexrail.runtime.control.design import balanced_truncation, continuous_controller, design_plant
+from flexrail.runtime.plant.exact import exact_rms
 from flexrail.runtime.model import load_model, systems
-from flexrail.runtime.sampled import sampled_exact_rms
+from flexrail.runtime.plant.sampled import sampled_exact_rms
 
 
 

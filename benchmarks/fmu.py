@@ -8,7 +8,7 @@
   API (a master loop in Python, 1e5 steps, 6 FMI calls per step);
 * the native C example (``generated/c/example_main.c``, gcc -O2: RK4 with one 1 ms step,
   passive and controlled, 2 x 100 s per run; its time is halved for one 100 s case);
-* the runtime: ``flexrail.runtime.simulate.simulate`` of the continuous-design closed loop
+* the runtime: ``flexrail.runtime.plant.simulate.simulate`` of the continuous-design closed loop
   (exact zero-order hold, 1e5 steps in numpy).
 
 Each is the best of a few runs; the ratios are printed.
@@ -88,10 +88,10 @@ def main() -> None:
     from flexrail.emit import fmu as fmu_emit
     from flexrail.fmu_export import build_binary, fmu_trees
     from flexrail.params import default_parameters
-    from flexrail.runtime.comparison import design
-    from flexrail.runtime.lqg import closed_loop
+    from flexrail.runtime.control.unreduced import design
+    from flexrail.runtime.control.lqg import closed_loop
     from flexrail.runtime.model import load_model, systems
-    from flexrail.runtime.simulate import simulate
+    from flexrail.runtime.plant.simulate import simulate
 
     params = default_parameters()
     dt, duration = 1e-3, 100.0

@@ -21,10 +21,10 @@ import control
 import numpy as np
 
 from flexrail.params import default_parameters
-from flexrail.runtime.comparison import design
-from flexrail.runtime.lqg import closed_loop
+from flexrail.runtime.control.unreduced import design
+from flexrail.runtime.control.lqg import closed_loop
 from flexrail.runtime.model import load_model, systems
-from flexrail.runtime.simulate import (_white_noise, simulate, simulation_rms,
+from flexrail.runtime.plant.simulate import (_white_noise, simulate, simulation_rms,
                                        stationary_rms, zoh_response)
 
 

@@ -2,7 +2,7 @@
 
 * one exact-plant evaluation of the 6-state skyhook loop by the closed form (Lyapunov,
   one loop copy per wheel) against the frequency-domain quadrature of the same loop
-  (the named peer; both from flexrail.runtime.exact), with their agreement;
+  (the named peer; both from flexrail.runtime.plant.exact), with their agreement;
 * the end-to-end time of ``tune_skyhook`` on the exact plant;
 * the shipped gains' figures, and the skyhook re-tuned at 200, 250, 300 and 360 km/h
   beside the shipped (300 km/h) gains at each speed.
@@ -23,9 +23,9 @@ import time
 from threadpoolctl import threadpool_limits
 
 from flexrail.params import default_parameters, load_parameters
-from flexrail.runtime.exact import exact_rms
+from flexrail.runtime.plant.exact import exact_rms
 from flexrail.runtime.model import load_model, systems
-from flexrail.runtime.skyhook import (evaluate_skyhook, format_result, skyhook_controller,
+from flexrail.runtime.control.skyhook import (evaluate_skyhook, format_result, skyhook_controller,
                                       skyhook_noise, skyhook_vehicle, tune_skyhook)
 
 

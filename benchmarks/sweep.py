@@ -21,7 +21,7 @@ for _k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_k, "1")   # as the workers run (before numpy is imported)
 
 from flexrail.params import load_sweep_spec  # noqa: E402
-from flexrail.runtime import sweep_run  # noqa: E402
+from flexrail.runtime.sweep import run as sweep_run  # noqa: E402
 
 SPEC = """
 base = "e6_shinkansen"

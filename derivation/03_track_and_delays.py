@@ -23,8 +23,8 @@
 # Every step calls `flexrail.derive.track` (SymPy) and asserts what it shows; the
 # numbers at the end come from the numeric runtime, which never imports SymPy and only
 # composes the generated track blocks (`track_blocks`, `PADE_COEFFICIENTS`):
-# `flexrail.runtime.blocks` (Padé models of any order) and
-# `flexrail.runtime.track_report`.  Figures go to `$FLEXRAIL_FIGURES` (default: a temporary folder).
+# `flexrail.runtime.plant.blocks` (Padé models of any order) and
+# `flexrail.runtime.report.track_report`.  Figures go to `$FLEXRAIL_FIGURES` (default: a temporary folder).
 # Run as `python derivation/03_track_and_delays.py`.
 
 # %%
@@ -47,10 +47,10 @@ from flexrail.derive.symbols import Av, Lb, Lw, Omega_c, Omega_s, V, s  # noqa: 
 from flexrail.derive.vehicle import VehicleModel  # noqa: E402
 from flexrail.generated import flexrail_model  # noqa: E402
 from flexrail.params import load_parameters  # noqa: E402
-from flexrail.runtime import blocks  # noqa: E402
-from flexrail.runtime.comparison import bending_frequency  # noqa: E402
+from flexrail.runtime.plant import blocks  # noqa: E402
+from flexrail.runtime.report.comparison import bending_frequency  # noqa: E402
 from flexrail.runtime.model import load_model, systems  # noqa: E402
-from flexrail.runtime.track_report import (format_track_report, pade_phase_error,  # noqa: E402
+from flexrail.runtime.report.track_report import (format_track_report, pade_phase_error,  # noqa: E402
                                            track_report)
 
 FIGURES = Path(os.environ.get("FLEXRAIL_FIGURES") or tempfile.mkdtemp(prefix="flexrail-03-"))
@@ -282,7 +282,7 @@ plt.close(fig)
 # At 300 km/h the short delay ζ₂ = 30 ms is harmless, but ζ₃, ζ₄ ≈ 0.2 s put the bending
 # frequency at ωζ ≈ 11–13 rad, far beyond what low orders reproduce.  The runtime's
 # `track_report` compares the Padé-Lyapunov RMS with the exact-delay RMS
-# (`flexrail.runtime.exact.exact_rms`, a closed form from lagged covariances):
+# (`flexrail.runtime.plant.exact.exact_rms`, a closed form from lagged covariances):
 
 # %%
 report = track_report(params)

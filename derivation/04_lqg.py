@@ -14,7 +14,7 @@
 # designs the LQG of Section IV on a *design model*: the complete system (19) with the
 # wheel delays replaced by Padé approximants of order 12 (composed from the generated
 # track blocks).  Every figure that describes the vehicle is then computed with the delays
-# **exact** (`flexrail.runtime.exact`): the design model is a means, never the judge.
+# **exact** (`flexrail.runtime.plant.exact`): the design model is a means, never the judge.
 #
 # * Regulator: minimise J = ∫ zᵀQz + uᵀRu with z = C̃₂x̃ + Du: state weight C̃₂ᵀQC̃₂,
 #   cross term N = C̃₂ᵀQD, control weight R + DᵀQD.
@@ -33,12 +33,12 @@ import numpy as np
 
 from flexrail.emit import write
 from flexrail.params import default_parameters
-from flexrail.runtime.comparison import Settings, compare, pade_loop_rms
-from flexrail.runtime.design import balanced_truncation, continuous_controller, design_plant
-from flexrail.runtime.exact import exact_rms, improvement
-from flexrail.runtime.figures import render_figures
-from flexrail.runtime.lqg import closed_loop
-from flexrail.runtime.tables import format_tables
+from flexrail.runtime.report.comparison import Settings, compare, pade_loop_rms
+from flexrail.runtime.control.design import balanced_truncation, continuous_controller, design_plant
+from flexrail.runtime.plant.exact import exact_rms, improvement
+from flexrail.runtime.report.figures import render_figures
+from flexrail.runtime.control.lqg import closed_loop
+from flexrail.runtime.report.tables import format_tables
 
 params = default_parameters()
 c = compare(params, settings=Settings(front_points=3))

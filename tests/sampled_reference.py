@@ -2,7 +2,7 @@
 
 Both work on a fine grid of step hf = dt / n_sub that holds every wheel delay exactly
 (τ_k = r_k hf), and neither uses loop copies, sampling phases or quadrature over the
-period (flexrail.runtime.sampled does):
+period (flexrail.runtime.plant.sampled does):
 
 * :func:`register_variances` -- the loop at the fine instants as ONE long periodic
   discrete system whose state carries, per wheel, the last r_k steps of that wheel's

@@ -41,7 +41,7 @@ needs_gcc = pytest.mark.skipif(not GCC, reason="the C tests need gcc")
 def default_design():
     """(params, model, plant, continuous design) of the default preset, built-in model."""
     from flexrail.params import load_parameters
-    from flexrail.runtime.comparison import design
+    from flexrail.runtime.control.unreduced import design
     from flexrail.runtime.model import load_model, systems
     params, model = load_parameters(), load_model()
     plant, lqg = design(params, systems(model, params))
@@ -118,7 +118,7 @@ def ccontroller(workdir):
 # ---------------------------------------------------------------- the Python controller
 def test_python_controller_is_the_zoh_of_the_continuous_controller():
     """Before rounding, to 1e-9 of each matrix's scale, against python-control's c2d."""
-    from flexrail.runtime.controller import discretise_controller
+    from flexrail.runtime.control.discrete import discretise_controller
     _, model, plant, lqg = default_design()
     for dt in (1e-4, 1e-3, 2e-3):
         exact = discretise_controller(lqg, dt, model_content_hash=model.content_hash,
@@ -133,7 +133,7 @@ def test_python_controller_is_the_zoh_of_the_continuous_controller():
 
 
 def test_rounding_keeps_12_digits_and_the_design_hash():
-    from flexrail.runtime.controller import discretise_controller
+    from flexrail.runtime.control.discrete import discretise_controller
     _, model, plant, lqg = default_design()
     exact = discretise_controller(lqg, 1e-3, model_content_hash=model.content_hash)
     r = exact.rounded(12)
@@ -175,9 +175,10 @@ def test_sampled_data_loop_is_stable_and_close_to_the_continuous_design():
     the zero-order hold of a controller with poles up to ~6000 rad/s costs that much at
     1 kHz. At 0.1 ms every output is within 1 %, so the difference is the sampling.
     """
-    from flexrail.runtime.controller import export_controller, sampled_data_loop
-    from flexrail.runtime.lqg import closed_loop
-    from flexrail.runtime.simulate import stationary_rms
+    from flexrail.runtime.control.discrete import sampled_data_loop
+    from flexrail.runtime.control.export import export_controller
+    from flexrail.runtime.control.lqg import closed_loop
+    from flexrail.runtime.plant.simulate import stationary_rms
     _, model, plant, lqg = default_design()
     cont = stationary_rms(closed_loop(plant, lqg), lqg.noise_intensity)
     for dt, tol_main, tol_all in ((1e-3, 0.03, 0.12), (1e-4, 0.01, 0.01)):
@@ -192,7 +193,7 @@ def test_sampled_data_loop_is_stable_and_close_to_the_continuous_design():
 
 def test_export_controller_refuses_a_sample_time_that_destabilises_the_loop():
     from flexrail.errors import DesignError
-    from flexrail.runtime.controller import export_controller
+    from flexrail.runtime.control.export import export_controller
     _, model, plant, lqg = default_design()
     with pytest.raises(DesignError, match=r"dt = 0\.01 s .*spectral radius"):
         export_controller(plant, lqg, 0.01, model.content_hash)
@@ -205,7 +206,9 @@ def test_generate_and_export_controller_design_the_same_controller():
     python-control in test_design.py.)"""
     from flexrail.derive.model import build_model
     from flexrail.params import load_parameters
-    from flexrail.runtime.controller import design_default, export_design, plant_from_context
+    from flexrail.runtime.control.design import design_default
+    from flexrail.runtime.control.export import export_design
+    from flexrail.runtime.control.unreduced import plant_from_context
     from flexrail.runtime.model import systems
     params, model, plant, lqg = default_design()
     exported = export_design(design_default(params, systems(model, params)), model.content_hash)
@@ -226,7 +229,7 @@ def test_generate_and_export_controller_design_the_same_controller():
 
 def test_controller_context_is_json_safe_and_names_its_model():
     from flexrail.errors import ParameterError
-    from flexrail.runtime.controller import controller_context
+    from flexrail.runtime.control.export import controller_context
     dl = emitted()
     ctx = controller_context(dl, dl.model_content_hash, "9.9")
     assert json.loads(json.dumps(ctx)) == ctx
@@ -238,7 +241,7 @@ def test_controller_context_is_json_safe_and_names_its_model():
 
 # ---------------------------------------------------------------- the emitter
 def _controller_ctx():
-    from flexrail.runtime.controller import controller_context
+    from flexrail.runtime.control.export import controller_context
     dl = emitted()
     return controller_context(dl, dl.model_content_hash, "0.1.0")
 
@@ -289,7 +292,8 @@ def test_regeneration_is_byte_identical():
     assert first == c_controller.render(copy.deepcopy(ctx))
     assert first == {f"c/{k}": v for k, v in c_files().items() if k.startswith("flexrail_lqg")}
     code = ("from flexrail.params import load_parameters\n"
-            "from flexrail.runtime.controller import design_default, export_design\n"
+            "from flexrail.runtime.control.design import design_default\n"
+            "from flexrail.runtime.control.export import export_design\n"
             "from flexrail.runtime.model import load_model, systems\n"
             "p, m = load_parameters(), load_model()\n"
             "d = design_default(p, systems(m, p))\n"
@@ -653,8 +657,8 @@ def test_example_controlled_vehicle_equals_a_python_replica_of_its_loop(example)
 def test_example_rms_matches_the_exact_stationary_rms(example):
     """300 s: controlled within 5 % of the sampled-data loop's Lyapunov RMS, passive of the
     continuous passive vehicle's."""
-    from flexrail.runtime.controller import sampled_data_loop
-    from flexrail.runtime.simulate import stationary_rms
+    from flexrail.runtime.control.discrete import sampled_data_loop
+    from flexrail.runtime.plant.simulate import stationary_rms
     _, _, plant, _ = default_design()
     out = _parse_example(run([example, "300", "1"], example.parent).stdout)
     controlled = sampled_data_loop(plant, emitted()).stationary_rms()
@@ -724,7 +728,7 @@ def test_export_controller_at_20_ms_is_designed_in_discrete_time(tmp_path, capsy
     """A continuous design sampled at 20 ms does not stabilise the vehicle (the old
     exporter refused it); designed in discrete time at 20 ms it does."""
     from flexrail.cli import main
-    from flexrail.runtime.controller import discretise_controller, sampled_data_loop
+    from flexrail.runtime.control.discrete import discretise_controller, sampled_data_loop
     _, model, plant, lqg = default_design()
     sampled = discretise_controller(lqg, 0.02, model_content_hash=model.content_hash)
     assert sampled_data_loop(plant, sampled).spectral_radius > 1.0

@@ -1,4 +1,4 @@
-"""Tests of flexrail.runtime.comfort against values from independent sources."""
+"""Tests of flexrail.runtime.report.comfort against values from independent sources."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from flexrail.runtime.comfort import (
+from flexrail.runtime.report.comfort import (
     ComfortIndices,
     comfort_from_psd,
     iso2631_weighted_rms_from_psd,

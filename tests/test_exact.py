@@ -11,13 +11,13 @@ import pytest
 
 from flexrail.cli import main
 from flexrail.params import load_parameters
-from flexrail.runtime.exact import exact_rms, improvement
+from flexrail.runtime.plant.exact import exact_rms, improvement
 from flexrail.runtime.model import load_model, systems
 
 
 @lru_cache(maxsize=None)
 def setup():
-    from flexrail.runtime.controller import design_default
+    from flexrail.runtime.control.design import design_default
     params = load_parameters()
     model = load_model()
     sys = systems(model, params)
@@ -47,8 +47,8 @@ def test_passive_exact_rms_equals_the_reference_lagged_covariance_closed_form():
 
 
 def test_pade_plants_converge_to_the_exact_figures_as_the_order_grows():
-    from flexrail.runtime.comparison import pade_loop_rms
-    from flexrail.runtime.design import design_plant
+    from flexrail.runtime.report.comparison import pade_loop_rms
+    from flexrail.runtime.control.design import design_plant
     params, model, sys, d = setup()
     exact = exact_rms(sys.exact_vehicle(), sys.track, d.continuous, d.sensor_noise).rms
     worst = {}
@@ -61,8 +61,8 @@ def test_pade_plants_converge_to_the_exact_figures_as_the_order_grows():
 
 def test_exactly_shifted_simulation_agrees_with_the_exact_rms_within_its_statistics():
     """200 s at 1 ms; the statistical error from 20 batch means (4 sigma allowed)."""
-    from flexrail.runtime.exact import close_loop
-    from flexrail.runtime.simulate import simulate_wheels
+    from flexrail.runtime.plant.exact import close_loop
+    from flexrail.runtime.plant.simulate import simulate_wheels
     params, model, sys, d = setup()
     veh, trk = sys.exact_vehicle(), sys.track
     want = exact_rms(veh, trk, d.continuous, d.sensor_noise).rms
@@ -76,8 +76,8 @@ def test_exactly_shifted_simulation_agrees_with_the_exact_rms_within_its_statist
 
 def test_the_exported_default_controller_meets_every_target_on_the_exact_plant(tmp_path):
     """Read back from the flexrail-controller/1 file, not from the tuner's record."""
-    from flexrail.runtime.controller_file import read_controller_document
-    from flexrail.runtime.comparison import PAPER_TABLE_IV
+    from flexrail.runtime.control.controller_file import read_controller_document
+    from flexrail.runtime.report.comparison import PAPER_TABLE_IV
     path = tmp_path / "c.json"
     assert main(["export-controller", "--json", str(path)]) == 0
     doc = json.loads(path.read_text())
@@ -109,7 +109,7 @@ def test_the_exported_default_controller_meets_every_target_on_the_exact_plant(t
 def test_exogenous_lqr_split_equals_the_full_riccati_gain():
     """The tuner's regulator (vehicle Riccati + Sylvester) against python-control's lqr."""
     import control
-    from flexrail.runtime.design import design_plant, exogenous_lqr, lqg_weights
+    from flexrail.runtime.control.design import design_plant, exogenous_lqr, lqg_weights
     params, model, sys, d = setup()
     plant = design_plant(sys, 4)
     Q, R, _ = lqg_weights(params, plant)
@@ -126,7 +126,7 @@ def test_discrete_design_equals_python_control_dlqr_and_dlqe_on_a_quadrature_cos
     import control
     import scipy.integrate
     import scipy.linalg
-    from flexrail.runtime.design import design_plant, discrete_lqg, lqg_weights
+    from flexrail.runtime.control.design import design_plant, discrete_lqg, lqg_weights
     params, model, sys, d = setup()
     plant = design_plant(sys, 2)
     Q, R, V = lqg_weights(params, plant)

@@ -379,7 +379,9 @@ def test_two_instances_with_different_parameters_give_their_own_results(built, t
 def _lqg_python(runtime_systems):
     """The shipped controller (as `generate` makes it) and its sampled-data loop on the
     complete system the FMU holds (the generated Padé order)."""
-    from flexrail.runtime.controller import design_default, export_design, sampled_data_loop
+    from flexrail.runtime.control.design import design_default
+    from flexrail.runtime.control.discrete import sampled_data_loop
+    from flexrail.runtime.control.export import export_design
     from flexrail.runtime.model import load_model
     model = load_model()
     dlqg = export_design(design_default(default_parameters(), runtime_systems, DT),
@@ -477,7 +479,8 @@ def test_controller_fmu_takes_any_discrete_controller(tmp_path):
     (three samples with the sensors held)."""
     from fmpy.validation import validate_fmu
 
-    from flexrail.runtime.controller import DiscreteLQG, controller_context
+    from flexrail.runtime.control.discrete import DiscreteLQG
+    from flexrail.runtime.control.export import controller_context
     rng = np.random.default_rng(3)
     Ad = 0.5 * rng.standard_normal((3, 3)) / 3
     ctrl = DiscreteLQG(Ad, rng.standard_normal((3, 2)), rng.standard_normal((1, 3)),

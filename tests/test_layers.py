@@ -19,16 +19,18 @@ def test_runtime_and_generated_module_do_not_import_sympy():
     """The one test of DESIGN.md's rule, in a fresh interpreter: every runtime module and
     the generated module imported, and the runtime's lazily imported paths run (the
     built-in model loaded and evaluated, the track report of the delays)."""
-    runtime = sorted(p.stem for p in (ROOT / "src" / "flexrail" / "runtime").glob("*.py")
-                     if p.stem != "__init__")
-    assert {"lqg", "simulate", "model", "comfort", "comparison"} <= set(runtime)
+    base = ROOT / "src" / "flexrail" / "runtime"
+    runtime = sorted(".".join(p.relative_to(base).with_suffix("").parts)
+                     for p in base.rglob("*.py") if p.stem != "__init__")
+    assert {"control.lqg", "plant.simulate", "model", "report.comfort",
+            "report.comparison"} <= set(runtime)
     code = "import flexrail, flexrail.params, flexrail.cli, flexrail.emit\n" + "".join(
         f"import flexrail.runtime.{m}\n" for m in runtime) + (
         "from flexrail.generated import flexrail_model\n"
         "from flexrail.params import load_parameters\n"
         "from flexrail.runtime.model import load_model, systems\n"
         "systems(load_model(), load_parameters())\n"
-        "from flexrail.runtime.track_report import track_report\n"
+        "from flexrail.runtime.report.track_report import track_report\n"
         "track_report(load_parameters(), max_order=3)\n")
     mods = _modules_after(code)
     assert "sympy" not in mods and "mpmath" not in mods

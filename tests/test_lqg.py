@@ -1,4 +1,4 @@
-"""Tests of flexrail.runtime.lqg against python-control and the separation principle.
+"""Tests of flexrail.runtime.control.lqg against python-control and the separation principle.
 
 The plant is a synthetic half car written here from the physics (no generated
 model): rigid body bounce and pitch on two secondary suspensions with one
@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
 from flexrail.errors import DesignError, ParameterError
-from flexrail.runtime.lqg import (LQGDesign, Plant, closed_loop, design_lqg, kalman_gain,
-                                  lqr_gain)
+from flexrail.runtime.control.lqg import LQGDesign, closed_loop, design_lqg, kalman_gain, lqr_gain
+from flexrail.runtime.plant.system import Plant
 
 STATES = ("zb", "th", "zt1", "zt2", "zb_dot", "th_dot", "zt1_dot", "zt2_dot",
           "zr", "zr_dot", "q")

@@ -11,15 +11,15 @@ import pytest
 
 from flexrail.cli import main
 from flexrail.params import default_parameters
-from flexrail.runtime.comparison import PAPER_TABLE_IV, compare
-from flexrail.runtime.simulate import simulate
+from flexrail.runtime.report.comparison import PAPER_TABLE_IV, compare
+from flexrail.runtime.plant.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @lru_cache(maxsize=None)
 def default_comparison():
-    from flexrail.runtime.comparison import Settings
+    from flexrail.runtime.report.comparison import Settings
     return compare(default_parameters(), settings=Settings(front_points=2))
 
 
@@ -48,7 +48,7 @@ def test_exact_rms_agrees_with_the_run_s_own_shifted_wheel_simulation():
 
 
 def test_tables_say_which_plant_each_figure_is_on():
-    from flexrail.runtime.tables import format_tables
+    from flexrail.runtime.report.tables import format_tables
     text = format_tables(default_comparison())
     assert "EXACT-DELAY plant" in text and "Pade order 2 (NOT the vehicle)" in text
     assert "method error" in text
@@ -60,7 +60,7 @@ def test_plotted_curves_are_the_computed_responses():
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from flexrail.runtime import figures
+    from flexrail.runtime.report import figures
     c = default_comparison()
     drawn = {}
     real_close = plt.close
@@ -167,8 +167,8 @@ def test_zoh_simulation_of_the_pade_loop_equals_control_forced_response():
     import control
     import numpy as np
 
-    from flexrail.runtime.comparison import design
-    from flexrail.runtime.lqg import closed_loop
+    from flexrail.runtime.control.unreduced import design
+    from flexrail.runtime.control.lqg import closed_loop
     c = default_comparison()
     plant, lqg = design(c.params, c.systems)
     loop = closed_loop(plant, lqg)
@@ -183,7 +183,7 @@ def test_analytic_psd_of_the_real_loop_integrates_to_the_lyapunov_variance():
     import numpy as np
     import scipy.integrate
 
-    from flexrail.runtime.simulate import analytic_psd
+    from flexrail.runtime.plant.simulate import analytic_psd
     c = default_comparison()
     plant = c.systems.plant()
     passive = plant.passive_system()
@@ -216,8 +216,8 @@ def test_speeds_report_the_fixed_controller_and_a_retuned_one_on_the_exact_plant
     controller at that speed; the retuned design there meets every target."""
     from dataclasses import replace
 
-    from flexrail.runtime.comparison import Settings
-    from flexrail.runtime.exact import exact_rms, improvement
+    from flexrail.runtime.report.comparison import Settings
+    from flexrail.runtime.plant.exact import exact_rms, improvement
     from flexrail.runtime.model import load_model, systems
     params = default_parameters()
     c = compare(params, settings=Settings(front_points=0, speeds=(250.0,)))

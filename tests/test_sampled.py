@@ -1,4 +1,4 @@
-"""The sampled-data loop on the exact-delay plant (flexrail.runtime.sampled).
+"""The sampled-data loop on the exact-delay plant (flexrail.runtime.plant.sampled).
 
 What is shown, each against a source that shares none of the evaluator's machinery (loop
 copies per wheel, sampling phases, Stein equations, Gauss-Legendre over the period):
@@ -23,13 +23,13 @@ import pytest
 
 from flexrail.errors import DesignError, ParameterError
 from flexrail.params import load_parameters
-from flexrail.runtime.comparison import design
-from flexrail.runtime.design import lqg_weights
-from flexrail.runtime.exact import LinearController, TrackBlocks, Vehicle, exact_rms
-from flexrail.runtime.lqg import design_lqg
+from flexrail.runtime.control.unreduced import design
+from flexrail.runtime.control.design import lqg_weights
+from flexrail.runtime.plant.exact import LinearController, TrackBlocks, Vehicle, exact_rms
+from flexrail.runtime.control.lqg import design_lqg
 from flexrail.runtime.model import load_model, systems
-from flexrail.runtime.sampled import sampled_exact_rms
-from flexrail.runtime.simulate import zoh_discretise
+from flexrail.runtime.plant.sampled import sampled_exact_rms
+from flexrail.runtime.plant.simulate import zoh_discretise
 from sampled_reference import register_variances, simulate_sampled
 
 WHEELBASE_DELAY_300 = 0.03     # s, wheel 1 to wheel 2 at 300 km/h (2.5 m)

@@ -1,4 +1,4 @@
-"""Tests of flexrail.runtime.simulate, each against an independent source.
+"""Tests of flexrail.runtime.plant.simulate, each against an independent source.
 
 Sources: python-control's own discrete-time simulation, closed-form variances of
 first- and second-order systems, a long seeded simulation, numerical
@@ -15,8 +15,8 @@ import scipy.integrate
 from test_lqg import Q_DEFAULT, R_DEFAULT, half_car_plant
 
 from flexrail.errors import DesignError, ParameterError
-from flexrail.runtime.lqg import closed_loop, design_lqg
-from flexrail.runtime.simulate import (SimulationResult, analytic_psd, frequency_response,
+from flexrail.runtime.control.lqg import closed_loop, design_lqg
+from flexrail.runtime.plant.simulate import (SimulationResult, analytic_psd, frequency_response,
                                        maxabs, simulate, simulation_rms, stationary_covariance,
                                        stationary_rms, welch_psd, zoh_discretise, zoh_response)
 

@@ -59,8 +59,8 @@ def pool1(tmp_path_factory):
 
 
 def test_passive_and_fixed_figures_equal_a_direct_evaluation_at_every_point(pool1):
-    from flexrail.runtime.design import design_controller
-    from flexrail.runtime.exact import exact_rms
+    from flexrail.runtime.control.design import design_controller
+    from flexrail.runtime.plant.exact import exact_rms
     from flexrail.runtime.model import load_model, systems
     _, out = pool1
     rows = _table(out)
@@ -189,9 +189,9 @@ def test_a_controller_file_that_is_not_flexrail_controller_1_is_refused(tmp_path
 
 
 def test_a_controller_file_gives_the_same_figures_as_the_same_controller(tmp_path):
-    from flexrail.runtime.design import design_controller
+    from flexrail.runtime.control.design import design_controller
     from flexrail.runtime.model import load_model, systems
-    from flexrail.runtime.sweep import evaluate_point, load_controller_json, make_context
+    from flexrail.runtime.sweep.point import evaluate_point, load_controller_json, make_context
     base = load_parameters()
     c = design_controller(base, systems(load_model(), base), dt=None).continuous
     doc = {"format": "flexrail-controller/1", "sensors": list(c.sensors),
@@ -213,8 +213,8 @@ def test_a_controller_file_gives_the_same_figures_as_the_same_controller(tmp_pat
 
 
 def test_the_actuator_lag_multiplies_the_controller_by_a_first_order_lag():
-    from flexrail.runtime.exact import LinearController
-    from flexrail.runtime.sweep import with_actuator_lag
+    from flexrail.runtime.plant.exact import LinearController
+    from flexrail.runtime.sweep.point import with_actuator_lag
     rng = np.random.default_rng(3)
     A = -np.diag([1.0, 5.0, 20.0]) + 0.1 * rng.standard_normal((3, 3))
     c = LinearController(A, rng.standard_normal((3, 4)), rng.standard_normal((2, 3)),
@@ -231,9 +231,9 @@ def test_the_actuator_lag_multiplies_the_controller_by_a_first_order_lag():
 
 def test_disk_margins_equal_python_controls_disk_margins():
     import control
-    from flexrail.runtime.design import design_controller
+    from flexrail.runtime.control.design import design_controller
     from flexrail.runtime.model import load_model, systems
-    from flexrail.runtime.sweep import actuator_margins, with_actuator_lag
+    from flexrail.runtime.sweep.point import actuator_margins, with_actuator_lag
     base = load_parameters(None, ["speed_kmh=260"])
     sys_ = systems(load_model(), base)
     v = sys_.exact_vehicle()
@@ -241,7 +241,7 @@ def test_disk_margins_equal_python_controls_disk_margins():
     c = c0   # ideal actuators: a stable loop (a slow lag can destabilise it: then NaN)
     got = actuator_margins(v, c)
     slow = with_actuator_lag(c0, 2.0)
-    from flexrail.runtime.exact import close_loop
+    from flexrail.runtime.plant.exact import close_loop
     if close_loop(v, slow).spectral_abscissa >= 0:
         assert math.isnan(actuator_margins(v, slow)["disk_margin.u1"])
     # python-control on the loop broken at each actuator, assembled from its blocks:
@@ -262,10 +262,10 @@ def test_disk_margins_equal_python_controls_disk_margins():
 
 
 def test_exact_comfort_outputs_equal_the_weighted_integral_of_the_exact_psd():
-    from flexrail.runtime.comfort import weighting_magnitude
-    from flexrail.runtime.exact import close_loop, exact_psd, exact_rms
+    from flexrail.runtime.report.comfort import weighting_magnitude
+    from flexrail.runtime.plant.exact import close_loop, exact_psd, exact_rms
     from flexrail.runtime.model import load_model, systems
-    from flexrail.runtime.sweep import with_comfort_outputs
+    from flexrail.runtime.sweep.point import with_comfort_outputs
     p = load_parameters(None, ["speed_kmh=240"])
     sys_ = systems(load_model(), p)
     v = sys_.exact_vehicle()
@@ -281,7 +281,7 @@ def test_exact_comfort_outputs_equal_the_weighted_integral_of_the_exact_psd():
 
 
 def test_wb_weighting_matches_the_standards_reference_value():
-    from flexrail.runtime.comfort import wb_magnitude, weighting_magnitude, weighting_statespace
+    from flexrail.runtime.report.comfort import wb_magnitude, weighting_magnitude, weighting_statespace
     # ISO 8041 / ISO 2631-4: Wb at the reference frequency 100 rad/s (15.915 Hz) is 0.8126
     assert wb_magnitude(np.array([100 / (2 * math.pi)]))[0] == pytest.approx(0.8126, abs=5e-5)
     A, B, C, D = weighting_statespace("Wb")
@@ -292,7 +292,7 @@ def test_wb_weighting_matches_the_standards_reference_value():
 
 
 def test_latin_hypercube_draws_hit_every_stratum_once_and_respect_truncation(tmp_path):
-    from flexrail.runtime.sweep import plan_points
+    from flexrail.runtime.sweep.point import plan_points
     spec = load_sweep_spec(_spec(tmp_path, "[random]\nn = 50\nseed = 3\nmethod = \"lhs\"\n"
                                  "Ks = {uniform = [3.0e5, 4.0e5]}\n"
                                  "Cp = {normal = [1.0e3, 5.0e3]}\n"))

@@ -1,4 +1,4 @@
-"""Tests of flexrail.runtime.track_report (exact versus Padé wheel delays, eqs 16-19).
+"""Tests of flexrail.runtime.report.track_report (exact versus Padé wheel delays, eqs 16-19).
 
 Every figure of the report is checked against a source that shares no code with the
 runtime: tests/reference.py (a hand-coded vehicle, its own shaping filter and Padé
@@ -27,7 +27,7 @@ from flexrail.cli import main
 from flexrail.errors import OptionError, ParameterError
 from flexrail.params import load_parameters
 from flexrail.runtime.model import load_model, systems
-from flexrail.runtime.track_report import (format_track_report, pade_phase_error,
+from flexrail.runtime.report.track_report import (format_track_report, pade_phase_error,
                                            track_report)
 
 OUTPUTS = reference.PERFORMANCE_OUTPUTS
@@ -316,7 +316,7 @@ def test_track_report_follows_the_generators_filter(changed_model):
 
 @pytest.mark.parametrize("method", ["lyapunov", "quadrature"])
 def test_exact_delay_evaluation_follows_the_generators_filter(changed_model, method):
-    from flexrail.runtime.exact import exact_rms
+    from flexrail.runtime.plant.exact import exact_rms
     model, params, _, rougher = changed_model
     sys = systems(model, params)
     got = exact_rms(sys.exact_vehicle(), sys.track, method=method).rms
@@ -327,7 +327,7 @@ def test_exact_delay_evaluation_follows_the_generators_filter(changed_model, met
 
 def test_run_figures_follow_the_generators_filter(changed_model):
     """Table III's passive column, the Padé design-model column and Fig. 4's spectra."""
-    from flexrail.runtime.comparison import Settings, compare
+    from flexrail.runtime.report.comparison import Settings, compare
     model, params, _, rougher = changed_model
     c = compare(params, model, Settings(duration=20.0, front_points=0, n_freq=200))
     exact = reference.exact_delay_rms(rougher)

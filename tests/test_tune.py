@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 from flexrail.params import default_parameters
-from flexrail.runtime.comparison import compare
+from flexrail.runtime.report.comparison import compare
 from flexrail.runtime.model import load_model
-from flexrail.runtime.tune import Problem, evaluate, tune
+from flexrail.runtime.control.tune import Problem, evaluate, tune
 
 
 def test_default_weights_meet_every_target_and_the_tuner_scores_as_run_does():
     """The tuner scores the unreduced 52-state design; run reports the shipped 28-state
     reduction: within half a point of each other (the reduction's cost)."""
-    from flexrail.runtime.comparison import Settings
+    from flexrail.runtime.report.comparison import Settings
     params = default_parameters()
     ev = evaluate(Problem.of(params, load_model()), params.lqg)
     assert ev.worst > 0.0, ev.margins
@@ -38,7 +38,7 @@ def test_the_printed_table_is_a_loadable_parameter_file(tmp_path):
     from dataclasses import replace
 
     from flexrail.params import load_parameters
-    from flexrail.runtime.tune import Evaluation, format_evaluation
+    from flexrail.runtime.control.tune import Evaluation, format_evaluation
     base = default_parameters().lqg
     weights = replace(base, Q=dict(base.Q, az_center=12.345678, travel_rear=3.2e5),
                       R=(4.5e-9, 7.25e-10))

@@ -157,7 +157,7 @@ def cmd_generate(args) -> int:
         return _check(files, out)
     write(files, out)
     print(f"wrote {len(files)} files to {out}/ (content hash {ir.to_context()['content_hash']})")
-    from flexrail.runtime.summary import model_summary
+    from flexrail.runtime.report.summary import model_summary
     print(model_summary(ir.vehicle.states, ir.modes, ir.vehicle.matrices["A"]))
     if dlqg is not None:
         print(f"LQG controller: c/{prefix}_lqg.h, .c, sampled every {dlqg.dt:g} s "
@@ -189,9 +189,9 @@ def cmd_run(args) -> int:
     import time
 
     from flexrail.errors import OptionError
-    from flexrail.runtime.comparison import Settings, compare, results_document
+    from flexrail.runtime.report.comparison import Settings, compare, results_document
     from flexrail.runtime.model import load_model
-    from flexrail.runtime.tables import format_tables
+    from flexrail.runtime.report.tables import format_tables
     if not 0 <= args.front <= 50:
         raise OptionError("--front", args.front, "must be an integer from 0 to 50")
     speeds = []
@@ -218,7 +218,7 @@ def cmd_run(args) -> int:
     if not args.no_figures:
         _progress(f"drawing figures into {args.out}/")
         from flexrail.emit import write
-        from flexrail.runtime.figures import render_figures
+        from flexrail.runtime.report.figures import render_figures
         figures = [str(p) for p in write(render_figures(c), args.out)]
     print(format_tables(c))
     if figures:
@@ -235,7 +235,7 @@ def cmd_run(args) -> int:
 def cmd_track_report(args) -> int:
     params = _load(args)
     from flexrail.runtime.model import load_model
-    from flexrail.runtime.track_report import format_track_report, track_report
+    from flexrail.runtime.report.track_report import format_track_report, track_report
     print(format_track_report(track_report(params, load_model(args.model))))
     return 0
 
@@ -253,9 +253,10 @@ def cmd_export_controller(args) -> int:
     from flexrail.emit import c_controller, check_output_folder, write
     if not args.json or args.out_given:
         check_output_folder(args.out)
-    from flexrail.runtime.controller import controller_context, design_default, export_design
-    from flexrail.runtime.controller_file import controller_document
-    from flexrail.runtime.exact import exact_rms, improvement
+    from flexrail.runtime.control.design import design_default
+    from flexrail.runtime.control.export import controller_context, export_design
+    from flexrail.runtime.control.controller_file import controller_document
+    from flexrail.runtime.plant.exact import exact_rms, improvement
     from flexrail.runtime.model import load_model, systems
     model = load_model(args.model)
     sys = systems(model, params)
@@ -264,7 +265,7 @@ def cmd_export_controller(args) -> int:
     veh, trk = sys.exact_vehicle(), sys.track
     passive = exact_rms(veh, trk)
     if args.json:
-        from flexrail.runtime.exact import LinearController
+        from flexrail.runtime.plant.exact import LinearController
         shipped = LinearController(dlqg.Ad, dlqg.Bd, dlqg.Cd, dlqg.Dd, dlqg.sensors,
                                    dlqg.actuators, dlqg.dt, "lqg_discrete", dlqg.states)
         doc = controller_document(design.continuous, shipped, {
@@ -284,7 +285,7 @@ def cmd_export_controller(args) -> int:
         print(f"wrote {prefix}_lqg.h, {prefix}_lqg.c to {out}/: sampled every {dlqg.dt:g} s, "
               f"{dlqg.n_states} states, design hash {dlqg.design_hash}, model "
               f"{model.content_hash} ({model.source})")
-    from flexrail.runtime.controller import sampled_data_loop
+    from flexrail.runtime.control.discrete import sampled_data_loop
     rho = sampled_data_loop(design.plant, dlqg).spectral_radius
     print(f"{design.description}; sampled loop on the design model: spectral radius "
           f"{rho:.6f}; controller alone: continuous "
@@ -308,7 +309,7 @@ def cmd_tune(args) -> int:
     params = _load(args)
     from flexrail.errors import OptionError
     from flexrail.runtime.model import load_model
-    from flexrail.runtime.tune import TARGETS, format_evaluation, front, tune
+    from flexrail.runtime.control.tune import TARGETS, format_evaluation, front, tune
     if not 0 <= args.maxiter <= 100000:
         raise OptionError("--maxiter", args.maxiter, "must be an integer from 0 to 100000")
     if not 0 <= args.front <= 200:
@@ -357,12 +358,12 @@ def _sweep_parser(sub) -> None:
 def cmd_sweep(args) -> int:
     from flexrail.params import load_sweep_spec
     spec = load_sweep_spec(args.spec)
-    from flexrail.runtime.sweep_run import plan, run_sweep
+    from flexrail.runtime.sweep.run import plan, run_sweep
     if args.jobs is not None and args.jobs < 1:
         from flexrail.errors import OptionError
         raise OptionError("--jobs", args.jobs, "must be an integer >= 1")
     if args.dask is not None:
-        from flexrail.runtime.sweep_run import DASK_HINT
+        from flexrail.runtime.sweep.run import DASK_HINT
         try:
             import distributed  # noqa: F401
         except ImportError:
@@ -377,7 +378,7 @@ def cmd_sweep(args) -> int:
     res = run_sweep(p, args.out, jobs=args.jobs or args.workers, dask=args.dask,
                     resume=args.resume, progress=not args.no_progress,
                     write_figures=not args.no_figures, log=_progress)
-    from flexrail.runtime.sweep_run import summary
+    from flexrail.runtime.sweep.run import summary
     print(summary(p, res.rows))
     rate = res.computed / res.seconds if res.seconds > 0 else math.inf
     print(f"{res.computed} points computed, {res.skipped} already done; "

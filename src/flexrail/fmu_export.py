@@ -2,7 +2,7 @@
 
 SymPy derives the model at the given parameters (``flexrail.derive``), the generated C is
 rendered (``flexrail.emit.c``), the LQG controller is designed on the rendered model and
-sampled (``flexrail.runtime.controller``, the numbers ``flexrail generate`` and ``flexrail
+sampled (``flexrail.runtime.control.discrete``, the numbers ``flexrail generate`` and ``flexrail
 export-controller`` use), the FMU trees are rendered (``flexrail.emit.fmu``) and, unless
 only sources are wanted, each FMU's shared library is built with the system's C compiler
 from the very sources the FMU carries.  The result is ``{file name: bytes}``; the CLI writes
@@ -173,8 +173,8 @@ def trees_from_context(ctx: Mapping, params: Parameters, what: tuple[str, ...], 
             trees[fmu.IDENTIFIERS[which]] = fmu.plant_fmu(ctx, which, c_files, kind,
                                                           integrator(A))
     if "controller" in what:
-        from flexrail.runtime.controller import (controller_context,
-                                                 design_default_from_rendered, export_design)
+        from flexrail.runtime.control.design import design_default_from_rendered
+        from flexrail.runtime.control.export import controller_context, export_design
         say(f"designing the LQG controller in discrete time at {dt:g} s")
         model = {**json_target.render(ctx), **py_target.render(ctx)}
         design = design_default_from_rendered(model["model.json"], model["flexrail_model.py"],

@@ -16,7 +16,7 @@ class GeneratedFiles(NamedTuple):
     """What ``flexrail generate`` writes (``files``), with the model and the controller."""
 
     ir: Any                   # flexrail.ir.ModelIR
-    controller: Any           # flexrail.runtime.controller.DiscreteLQG, or None
+    controller: Any           # flexrail.runtime.control.discrete.DiscreteLQG, or None
     files: dict[str, str]
     note: str                 # why there is no controller ("" when there is one)
 
@@ -33,8 +33,8 @@ def generated_files(params, c_prefix: str = "flexrail") -> GeneratedFiles:
     from flexrail.derive.model import build_model
     from flexrail.emit import json as json_target, python as python_target, render_all
     from flexrail.errors import DesignError
-    from flexrail.runtime.controller import (DEFAULT_DT, controller_context,
-                                             design_default_from_rendered, export_design)
+    from flexrail.runtime.control.design import DEFAULT_DT, design_default_from_rendered
+    from flexrail.runtime.control.export import controller_context, export_design
     ir = build_model(params)
     ctx = ir.to_context()
     model = {**json_target.render(ctx), **python_target.render(ctx)}

@@ -23,8 +23,7 @@ from __future__ import annotations
 import re
 from typing import Any, Mapping
 
-from flexrail.emit import header
-from flexrail.emit.templating import render_template
+from flexrail.emit.templating import header, render_template
 from flexrail.errors import FlexrailError, OptionError
 
 # (template, output relative to generated/, comment leader of the header line)

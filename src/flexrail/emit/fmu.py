@@ -11,7 +11,7 @@ variables, so the C and the XML cannot disagree on a value reference.
 Everything here is pure: :func:`plant_fmu` and :func:`controller_fmu` return
 ``{path inside the FMU: text}`` from JSON-safe contexts (the model's
 :meth:`flexrail.ir.ModelIR.to_context`, the generated C files, the controller's
-:func:`flexrail.runtime.controller.controller_context`), and :func:`archive` turns such a
+:func:`flexrail.runtime.control.export.controller_context`), and :func:`archive` turns such a
 tree (plus any binaries) into the bytes of a deterministic zip.  Building the binaries
 and writing the files are done elsewhere (:mod:`flexrail.fmu_export`, ``emit.write``).
 
@@ -316,7 +316,7 @@ def plant_fmu(ctx: Mapping, which: str, c_files: Mapping[str, str], kind: str,
 def controller_fmu(cctx: Mapping) -> dict[str, str]:
     """The text files of ``flexrail_lqg.fmu``: the discrete LQG controller, Co-Simulation.
 
-    ``cctx`` is :func:`flexrail.runtime.controller.controller_context`: any (Ad, Bd, Cd,
+    ``cctx`` is :func:`flexrail.runtime.control.export.controller_context`: any (Ad, Bd, Cd,
     Dd, dt, sensors, actuators), Dd not necessarily zero.  At a communication point the
     outputs are u[k] = Cd xc[k] + Dd y[k] with the inputs y[k] set there; ``fmi2DoStep``
     then makes xc[k+1] = Ad xc[k] + Bd y[k] at each sample instant in the step (DESIGN.md,

@@ -6,7 +6,7 @@ import json
 import re
 from typing import Any, Mapping
 
-from flexrail.emit import header
+from flexrail.emit.templating import header
 
 _ROW = re.compile(r"\[\s*((?:-?[0-9][0-9eE.+-]*|-?Infinity|NaN)(?:,\s*(?:-?[0-9][0-9eE.+-]*))*)\s*\]")
 _STR_LIST = re.compile(r"\[\s*((?:\"[^\"]*\")(?:,\s*\"[^\"]*\")*)\s*\]")

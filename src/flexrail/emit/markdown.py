@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from typing import Mapping
 
-from flexrail.emit import header
-from flexrail.emit.templating import render_template
+from flexrail.emit.templating import header, render_template
 
 
 def render(ctx: Mapping) -> dict[str, str]:

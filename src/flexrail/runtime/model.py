@@ -80,11 +80,11 @@ class VehicleSystems:
     actuators: tuple[str, ...]
     W: float
     values: dict[str, float]
-    track: Any = None            # flexrail.runtime.exact.TrackBlocks at these values
+    track: Any = None            # flexrail.runtime.plant.exact.TrackBlocks at these values
 
     def exact_vehicle(self):
-        """The vehicle (16) as :class:`flexrail.runtime.exact.Vehicle` (named blocks)."""
-        from flexrail.runtime.exact import Vehicle
+        """The vehicle (16) as :class:`flexrail.runtime.plant.exact.Vehicle` (named blocks)."""
+        from flexrail.runtime.plant.exact import Vehicle
         return Vehicle.of(self.vehicle, self.states, self.sensors, self.performance,
                           self.actuators)
 
@@ -115,8 +115,8 @@ class VehicleSystems:
                                   states=list(self.combined_states), name="complete_system")
 
     def plant(self):
-        """The complete system as the LQG design's :class:`~flexrail.runtime.lqg.Plant`."""
-        from flexrail.runtime.lqg import Plant
+        """The complete system as the LQG design's :class:`~flexrail.runtime.plant.system.Plant`."""
+        from flexrail.runtime.plant.system import Plant
         c = self.combined
         return Plant(A=c["A"], Bw=c["B1"], Bu=c["B2"], C1=c["C1"], D1=c["D1"], C2=c["C2"],
                      D=c["D"], W=np.array([[self.W]]), states=self.combined_states,
@@ -295,7 +295,7 @@ def systems(model: GeneratedModel, params: Parameters) -> VehicleSystems:
         # another choice of sensors needs no regeneration
         veh = select_sensors(veh, performance, sensors)
         comb = select_sensors(comb, performance, sensors)
-    from flexrail.runtime.exact import TrackBlocks
+    from flexrail.runtime.plant.exact import TrackBlocks
     return VehicleSystems(
         vehicle=veh, combined=comb, states=tuple(doc["states"]),
         combined_states=tuple(doc["combined"]["states"]), sensors=sensors,

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from flexrail.errors import ModelError
-from flexrail.runtime.exact import LinearController
+from flexrail.runtime.plant.exact import LinearController
 
 FORMAT = "flexrail-controller/1"
 

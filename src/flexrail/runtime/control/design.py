@@ -4,13 +4,13 @@ The plant of every figure has the wheel delays exact (DESIGN.md, "Track excitati
 A finite-dimensional LQG needs a finite-dimensional model of the delays, so the
 controller is designed on a *design model*: the complete system (19) with the delays
 replaced by Padé approximants of order ``lqg.design_pade_order``, assembled numerically
-from the generated track blocks (:func:`flexrail.runtime.blocks.complete_system`).  The
-weights are chosen by :mod:`flexrail.runtime.tune` on the exact plant.
+from the generated track blocks (:func:`flexrail.runtime.plant.blocks.complete_system`).  The
+weights are chosen by :mod:`flexrail.runtime.control.tune` on the exact plant.
 
 Two controllers come out of one design:
 
 * ``continuous`` — the LQG of section IV of [1]_ (regulator and Kalman filter by
-  :mod:`flexrail.runtime.lqg`), optionally reduced by balanced truncation to
+  :mod:`flexrail.runtime.control.lqg`), optionally reduced by balanced truncation to
   ``lqg.controller_states`` states;
 * ``discrete`` — designed in discrete time at ``dt`` (not a sampled continuous design,
   whose fast estimator poles, near 1 kHz, make a 1 ms loop unstable): the design model
@@ -34,6 +34,7 @@ Two controllers come out of one design:
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,13 +42,15 @@ import scipy.linalg
 
 from flexrail.errors import DesignError, ParameterError
 from flexrail.params import Parameters
-from flexrail.runtime.blocks import complete_system
-from flexrail.runtime.exact import LinearController
-from flexrail.runtime.lqg import LQGDesign, Plant, design_lqg
+from flexrail.runtime.plant.blocks import complete_system
+from flexrail.runtime.plant.exact import LinearController
+from flexrail.runtime.control.lqg import LQGDesign, design_lqg
+from flexrail.runtime.plant.system import Plant
 from flexrail.runtime.model import VehicleSystems
 
 __all__ = ["DEFAULT_DT", "ControllerDesign", "design_plant", "lqg_weights",
-           "continuous_controller", "discrete_lqg", "balanced_truncation", "design_controller"]
+           "continuous_controller", "discrete_lqg", "balanced_truncation", "design_controller",
+           "design_default", "design_default_from_rendered"]
 
 DEFAULT_DT = 1e-3     # s, the sample time of the shipped discrete controller
 
@@ -271,3 +274,32 @@ def design_controller(params: Parameters, sys: VehicleSystems, dt: float | None 
         desc += (f"; Kalman filter designed for {params.lqg.kalman_noise_scale:g} x the "
                  f"sensor noise")
     return ControllerDesign(cont, disc, plant, lqg, order, weights, desc)
+
+
+def design_default(params: Parameters, sys, dt: float = DEFAULT_DT):
+    """The shipped controller of ``params`` for the model ``sys``
+    (:func:`design_controller`), computed with one BLAS thread.
+
+    The discrete Riccati equations of the 52-state design amplify last-bit differences
+    beyond the 12 printed digits, and a multi-threaded BLAS sums in an order that depends
+    on the thread count: one thread makes the coefficients (and so ``generate``'s files)
+    the same on every run of a machine, whatever OPENBLAS_NUM_THREADS says.
+    """
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1):
+        return design_controller(params, sys, dt)
+
+
+def design_default_from_rendered(model_json: str, module_text: str, params: Parameters,
+                                 dt: float = DEFAULT_DT):
+    """:func:`design_default` on a rendered model (what ``flexrail generate`` ships): the
+    same generated code evaluated at ``params``, so the numbers are ``flexrail run``'s."""
+    import types
+
+    from flexrail.runtime.model import GeneratedModel, systems
+    doc = json.loads(model_json)
+    module = types.ModuleType(f"flexrail_model_{doc['generator']['content_hash']}")
+    exec(compile(module_text, f"<flexrail_model.py {doc['generator']['content_hash']}>",
+                 "exec"), module.__dict__)
+    model = GeneratedModel("the model being generated", doc, module)
+    return design_default(params, systems(model, params), dt)

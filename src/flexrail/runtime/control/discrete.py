@@ -1,6 +1,6 @@
 """The LQG controller in discrete time, as it is embedded: exact zero-order hold, rounded.
 
-The continuous controller of :func:`flexrail.runtime.lqg.design_lqg` (section IV of [1]_)
+The continuous controller of :func:`flexrail.runtime.control.lqg.design_lqg` (section IV of [1]_)
 
 .. math::
 
@@ -33,12 +33,6 @@ the same across processes, hash seeds and BLAS thread counts on one machine -- w
 another platform's LAPACK may give coefficients that agree to ~1e-9 of each table's scale
 but not in every printed digit.
 
-This module uses numpy and scipy only (the runtime never imports SymPy); it takes the
-plant from a loaded model (:func:`flexrail.runtime.comparison.design`, as
-``flexrail export-controller`` does), from the texts of a model being generated
-(:func:`design_from_rendered`, as ``flexrail generate`` does: the same numbers), or from the
-generator's JSON-safe context (:func:`design_from_context`).
-
 .. [1] K. K. Khadanga, L. H. Hyol, "Active Linear Quadratic Gaussian Secondary
    Suspension Control of Flexible Bodied Railway Vehicle", eqs (19)-(22).
 """
@@ -47,30 +41,22 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import numpy as np
 import scipy.linalg
 
 from flexrail.errors import DesignError, ParameterError
-from flexrail.params import Parameters, parse_sample_time
-from flexrail.runtime.lqg import LQGDesign, Plant
-from flexrail.runtime.simulate import zoh_discretise
+from flexrail.params import parse_sample_time
+from flexrail.runtime.control.lqg import LQGDesign
+from flexrail.runtime.plant.system import Plant
+from flexrail.runtime.plant.simulate import zoh_discretise
 
-__all__ = ["EMIT_DIGITS", "DEFAULT_DT", "METHOD", "DISCRETE_DESIGN", "DiscreteLQG",
-           "SampledDataLoop", "export_design", "design_default",
-           "discretise_controller", "sampled_data_loop", "export_controller",
-           "plant_from_context", "design_from_context", "design_from_rendered",
-           "controller_context"]
+__all__ = ["EMIT_DIGITS", "METHOD", "DiscreteLQG", "SampledDataLoop",
+           "discretise_controller", "sampled_data_loop"]
 
 EMIT_DIGITS = 12          # significant digits of every emitted coefficient
-DEFAULT_DT = 1e-3         # s, the sample time of generated/c/flexrail_lqg.c
-DISCRETE_DESIGN = ("LQG designed in discrete time: the Pade design model, its cost and its "
-                   "noises discretised exactly with a zero-order hold on u; regulator and "
-                   "one-step Kalman predictor from the discrete Riccati equations")
 METHOD = ("exact zero-order hold of the continuous LQG controller (measurements y held "
           "over each step): [[Ad, Bd], [0, I]] = expm([[Ac, Bc], [0, 0]] dt), Cd = -K, Dd = 0")
 
@@ -210,7 +196,7 @@ def discretise_controller(design: LQGDesign, dt: float, *, model_content_hash: s
     """Exact zero-order hold of ``design.controller`` at sample time ``dt`` (module docstring).
 
     The matrix exponential of the augmented matrix is taken with ``scipy.linalg.expm``
-    (:func:`flexrail.runtime.simulate.zoh_discretise`), not through ``control.c2d``: it is
+    (:func:`flexrail.runtime.plant.simulate.zoh_discretise`), not through ``control.c2d``: it is
     the same computation (python-control calls scipy's ``cont2discrete``, which takes this
     same exponential), without the round trip through a ``StateSpace``, and the result is
     checked against ``control.c2d(design.controller, dt, 'zoh')`` in the tests.
@@ -313,185 +299,3 @@ def sampled_data_loop(plant: Plant, dlqg: DiscreteLQG, V=None) -> SampledDataLoo
                              f"a finite intensity per sensor, ({r},) or ({r}, {r})")
     cov = scipy.linalg.block_diag(np.asarray(plant.W, dtype=float), V) / dt
     return SampledDataLoop(A, B, C, cov, tuple(plant.performance + plant.control_inputs), dt)
-
-
-def export_controller(plant: Plant, design: LQGDesign, dt: float,
-                      model_content_hash: str) -> DiscreteLQG:
-    """The controller as the generated C holds it: discretised, rounded, loop checked.
-
-    Raises
-    ------
-    ParameterError
-        ``dt`` is not a sample time in (0, 0.1] s.
-    DesignError
-        The sampled-data loop of ``plant`` and the rounded controller is not stable at
-        ``dt`` (the message gives the spectral radius): use a shorter sample time.
-    """
-    dlqg = discretise_controller(design, dt, model_content_hash=model_content_hash,
-                                 performance=plant.performance).rounded(EMIT_DIGITS)
-    rho = sampled_data_loop(plant, dlqg).spectral_radius
-    if not rho < 1.0:
-        raise DesignError(f"the LQG controller sampled at dt = {dlqg.dt:g} s does not "
-                          f"stabilise the vehicle (closed-loop spectral radius {rho:.6g} >= 1); "
-                          f"use a shorter --dt")
-    return dlqg
-
-
-def export_design(design, model_content_hash: str) -> DiscreteLQG:
-    """The discrete controller of a :class:`flexrail.runtime.design.ControllerDesign` as the
-    generated C holds it: rounded to :data:`EMIT_DIGITS` digits, its sampled loop on the
-    design model checked stable (the exact-plant figures are the runtime's job)."""
-    from threadpoolctl import threadpool_limits
-    c = design.discrete
-    if c is None:
-        raise DesignError("the design has no discrete controller (dt None)")
-    with threadpool_limits(limits=1):
-        return _export_design(design, c, model_content_hash)
-
-
-def _export_design(design, c, model_content_hash: str) -> DiscreteLQG:
-    dlqg = DiscreteLQG(c.A, c.B, c.C, c.D, c.dt, c.sensors, c.actuators, c.states,
-                       model_content_hash, design.weights, DISCRETE_DESIGN).rounded(EMIT_DIGITS)
-    rho = sampled_data_loop(design.plant, dlqg).spectral_radius
-    if not rho < 1.0:
-        raise DesignError(f"the discrete LQG at dt = {dlqg.dt:g} s does not stabilise the "
-                          f"design model (closed-loop spectral radius {rho:.6g} >= 1)")
-    return dlqg
-
-
-def design_default(params: Parameters, sys, dt: float = DEFAULT_DT):
-    """The shipped controller of ``params`` for the model ``sys``
-    (:func:`flexrail.runtime.design.design_controller`), computed with one BLAS thread.
-
-    The discrete Riccati equations of the 52-state design amplify last-bit differences
-    beyond the 12 printed digits, and a multi-threaded BLAS sums in an order that depends
-    on the thread count: one thread makes the coefficients (and so ``generate``'s files)
-    the same on every run of a machine, whatever OPENBLAS_NUM_THREADS says.
-    """
-    from threadpoolctl import threadpool_limits
-
-    from flexrail.runtime.design import design_controller
-    with threadpool_limits(limits=1):
-        return design_controller(params, sys, dt)
-
-
-# ---------------------------------------------------------------- from the generator
-def plant_from_context(ctx: Mapping[str, Any], sensors: Sequence[str] | None = None) -> Plant:
-    """The complete system (19) as a :class:`Plant`, from a model context's numbers.
-
-    ``ctx`` is :meth:`flexrail.ir.ModelIR.to_context` (JSON-safe; ``combined`` holds the
-    matrices at the preset and ``noise_intensity`` W).  Another choice of ``sensors``
-    takes its rows from C2, which holds the whole catalogue (as
-    :func:`flexrail.runtime.model.systems` does).
-    """
-    comb = ctx["combined"]
-    mats = {k: np.asarray(comb["matrices"][k], dtype=float)
-            for k in ("A", "B1", "B2", "C1", "D1", "C2", "D")}
-    performance = tuple(comb["outputs"]["C2"])
-    measured = tuple(comb["outputs"]["C1"])
-    if sensors is not None and tuple(sensors) != measured:
-        from flexrail.runtime.model import select_sensors
-        mats = select_sensors(mats, performance, sensors)
-        measured = tuple(sensors)
-    return Plant(A=mats["A"], Bw=mats["B1"], Bu=mats["B2"], C1=mats["C1"], D1=mats["D1"],
-                 C2=mats["C2"], D=mats["D"], W=np.array([[float(ctx["noise_intensity"])]]),
-                 states=tuple(comb["states"]), noise_inputs=tuple(comb["inputs"]["B1"]),
-                 control_inputs=tuple(comb["inputs"]["B2"]), measurements=measured,
-                 performance=performance)
-
-
-def design_from_context(ctx: Mapping[str, Any], params: Parameters) -> tuple[Plant, LQGDesign]:
-    """The LQG design of ``params``'s weights for the model in ``ctx`` (no SymPy).
-
-    The same design as :func:`flexrail.runtime.comparison.design`, on the generator's
-    numbers instead of the generated module's.
-    """
-    from flexrail.runtime.design import lqg_weights
-    from flexrail.runtime.lqg import design_lqg
-    plant = plant_from_context(ctx, params.lqg.sensors)
-    Q, R, V = lqg_weights(params, plant)
-    return plant, design_lqg(plant, Q, R, V)
-
-
-def design_from_rendered(model_json: str, module_text: str,
-                         params: Parameters) -> tuple[Plant, LQGDesign]:
-    """The LQG design on a rendered model: the texts of model.json and flexrail_model.py.
-
-    What :func:`flexrail.runtime.comparison.design` computes once the model is written
-    and loaded (:func:`flexrail.runtime.model.load_model`): the same generated code
-    evaluated at ``params``, hence bit for bit the same numbers, so ``flexrail generate``
-    and ``flexrail export-controller`` (and ``flexrail run``) design the same controller.
-    The gains are sensitive (a relative change of 1e-15 in A moves L by ~6e-10 of its
-    largest entry), so designing on the generator's own numbers instead
-    (:func:`design_from_context`, equal to the module's to ~1e-15) gives coefficients
-    that agree only to ~1e-9 of each table's scale, not in all 12 printed digits.
-    """
-    import types
-
-    from flexrail.runtime.comparison import design
-    from flexrail.runtime.model import GeneratedModel, systems
-    doc = json.loads(model_json)
-    module = types.ModuleType(f"flexrail_model_{doc['generator']['content_hash']}")
-    exec(compile(module_text, f"<flexrail_model.py {doc['generator']['content_hash']}>",
-                 "exec"), module.__dict__)
-    model = GeneratedModel("the model being generated", doc, module)
-    return design(params, systems(model, params))
-
-
-def design_default_from_rendered(model_json: str, module_text: str, params: Parameters,
-                                 dt: float = DEFAULT_DT):
-    """:func:`design_default` on a rendered model (what ``flexrail generate`` ships): the
-    same generated code evaluated at ``params``, so the numbers are ``flexrail run``'s."""
-    import types
-
-    from flexrail.runtime.model import GeneratedModel, systems
-    doc = json.loads(model_json)
-    module = types.ModuleType(f"flexrail_model_{doc['generator']['content_hash']}")
-    exec(compile(module_text, f"<flexrail_model.py {doc['generator']['content_hash']}>",
-                 "exec"), module.__dict__)
-    model = GeneratedModel("the model being generated", doc, module)
-    return design_default(params, systems(model, params), dt)
-
-
-def _json_float(v: float) -> float:
-    v = float(v)
-    if not math.isfinite(v):
-        raise ParameterError("coefficient", v, "must be finite")
-    return v
-
-
-def controller_context(dlqg: DiscreteLQG, model_content_hash: str,
-                       version: str) -> dict[str, Any]:
-    """The JSON-safe context the C emitter (:mod:`flexrail.emit.c_controller`) renders.
-
-    The coefficients are those of ``dlqg`` rounded to :data:`EMIT_DIGITS` digits (a
-    no-op for a controller from :func:`export_controller`).  ``model_content_hash``
-    must be the one the controller was designed for.
-    """
-    if dlqg.model_content_hash != model_content_hash:
-        raise ParameterError("model_content_hash", model_content_hash,
-                             f"the controller {dlqg.design_hash} was designed for the model "
-                             f"{dlqg.model_content_hash!r}")
-    d = dlqg.rounded(EMIT_DIGITS)
-    noise = d.weights.get("V", {})
-    missing = [s for s in d.sensors if s not in noise]
-    if missing:
-        raise ParameterError("weights['V']", sorted(noise),
-                             f"a sensor noise intensity for every sensor (missing {missing})")
-    ctx = {
-        "version": str(version),
-        "content_hash": model_content_hash,
-        "design_hash": d.design_hash,
-        "dt": d.dt,
-        "method": d.method,
-        "digits": EMIT_DIGITS,
-        "sensors": list(d.sensors),
-        "actuators": list(d.actuators),
-        "states": list(d.states),
-        "matrices": {k: [[_json_float(v) for v in row] for row in getattr(d, k)]
-                     for k in ("Ad", "Bd", "Cd", "Dd")},
-        "weights": {k: [{"name": n, "value": _json_float(v)} for n, v in w.items()]
-                    for k, w in d.weights.items()},
-        "sensor_noise": [_json_float(noise[s]) for s in d.sensors],
-    }
-    return json.loads(json.dumps(ctx, sort_keys=True))

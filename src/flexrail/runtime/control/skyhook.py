@@ -43,7 +43,7 @@ accelerometers for three modes (:data:`SENSORS`).  The map from the three accele
 to the modes must be invertible; otherwise :func:`modal_geometry` says which.
 
 The gains are tuned on the exact-delay plant (:func:`tune_skyhook`) under the LQG's hard
-limits (:func:`flexrail.runtime.tune.margins_of`): each suspension travel at most +10 %,
+limits (:func:`flexrail.runtime.control.tune.margins_of`): each suspension travel at most +10 %,
 az_front and az_rear no worse than passive, actuator RMS within Table IV; within them,
 the smaller of the az_center and pitch_acc margins to the LQG's targets is maximised.
 
@@ -66,9 +66,9 @@ import scipy.optimize
 
 from flexrail.errors import DesignError, ModelError, ParameterError
 from flexrail.params import Parameters
-from flexrail.runtime.exact import LinearController, Vehicle, exact_rms
+from flexrail.runtime.plant.exact import LinearController, Vehicle, exact_rms
 from flexrail.runtime.model import GeneratedModel, VehicleSystems, load_model, systems
-from flexrail.runtime.tune import Progress, margins_of
+from flexrail.runtime.control.tune import Progress, margins_of
 
 __all__ = ["SENSORS", "SkyhookGains", "DEFAULT_GAINS", "ModalGeometry", "SkyhookResult",
            "modal_geometry", "skyhook_vehicle", "skyhook_noise", "velocity_estimator",

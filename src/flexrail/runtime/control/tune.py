@@ -5,8 +5,8 @@ The targets (DESIGN.md, "Track excitation"): ``az_center`` RMS reduced by at lea
 ``az_rear``) no worse than passive, each suspension travel at most 10 % above passive,
 each actuator's RMS within the paper's Table IV.  Every target becomes a normalised margin
 (> 0 when met).  A candidate is designed on the Padé design model
-(:func:`flexrail.runtime.design.design_plant`, order ``lqg.design_pade_order``) and scored
-with :func:`flexrail.runtime.exact.exact_rms` on the vehicle with the delays exact: the
+(:func:`flexrail.runtime.control.design.design_plant`, order ``lqg.design_pade_order``) and scored
+with :func:`flexrail.runtime.plant.exact.exact_rms` on the vehicle with the delays exact: the
 design model is a means, never the judge.
 
 The search maximises the smallest margin: a coarse grid over the logarithms of the
@@ -27,9 +27,10 @@ import scipy.optimize
 
 from flexrail.errors import DesignError
 from flexrail.params import LQGSettings, Parameters
-from flexrail.runtime.design import design_plant, exogenous_lqr, lqg_controller, lqg_weights
-from flexrail.runtime.exact import exact_rms, improvement
-from flexrail.runtime.lqg import Plant, kalman_gain
+from flexrail.runtime.control.design import design_plant, exogenous_lqr, lqg_controller, lqg_weights
+from flexrail.runtime.plant.exact import exact_rms, improvement
+from flexrail.runtime.control.lqg import kalman_gain
+from flexrail.runtime.plant.system import Plant
 from flexrail.runtime.model import GeneratedModel, VehicleSystems, load_model, systems
 
 # Khadanga & Lee, Table IV: RMS actuator forces of their LQG, N

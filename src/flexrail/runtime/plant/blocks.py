@@ -5,6 +5,8 @@
   :math:`e^{-p}`); :class:`Vehicle` — the vehicle (16) with names;
   :class:`LinearController` — any LTI controller from sensors to forces, continuous or
   discrete.
+* :class:`ExactRMS` — the stationary RMS of a loop on the exact-delay plant with its
+  method's error, the result of both evaluators (``exact.py`` and ``sampled.py``).
 * Padé delays of any order and the complete system (19) composed from the blocks, so that
   a design model of any Padé order needs no regeneration and restates no formula.
 
@@ -28,7 +30,7 @@ import scipy.linalg
 from flexrail.errors import ModelError, ParameterError
 from flexrail.params import MAX_PADE_ORDER
 
-__all__ = ["TrackBlocks", "Vehicle", "LinearController", "sensor_intensities", "pade_delay", "track_model",
+__all__ = ["TrackBlocks", "Vehicle", "LinearController", "ExactRMS", "sensor_intensities", "pade_delay", "track_model",
            "complete_system"]
 
 
@@ -56,7 +58,7 @@ class TrackBlocks:
     W: float
     delays: np.ndarray
     # the derived [n/n] Padé coefficients of e^{-p} (order -> (num, den), p^0 first), for
-    # the runtime's Padé models of any order (flexrail.runtime.blocks)
+    # the runtime's Padé models of any order (flexrail.runtime.plant.blocks)
     pade: Mapping[int, tuple[tuple[float, ...], tuple[float, ...]]] = field(
         default_factory=dict)
 
@@ -220,6 +222,29 @@ class LinearController:
         return bool(np.max(np.abs(p)) < 1.0) if self.is_discrete else bool(
             np.max(p.real) < 0.0)
 
+
+
+# ---------------------------------------------------------------- the evaluators' result
+@dataclass(frozen=True)
+class ExactRMS:
+    """Stationary RMS of every loop output on the exact-delay plant.
+
+    ``error`` is the estimated relative error of each RMS; ``method`` says how it was
+    computed (and, for a sampled loop, the sample time).
+    """
+
+    rms: dict[str, float]
+    error: dict[str, float]
+    method: str
+    spectral_abscissa: float
+    details: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def max_error(self) -> float:
+        return max(self.error.values(), default=0.0)
+
+    def __getitem__(self, name: str) -> float:
+        return self.rms[name]
 
 
 def sensor_intensities(sensors: tuple[str, ...], sensor_noise, needed: bool) -> np.ndarray:

@@ -26,7 +26,7 @@ by two routes that check each other:
 ``"quadrature"``
     :math:`\\sigma^2 = \\int_0^\\infty |\\sum_k T_k(j\\omega)e^{-j\\omega\\zeta_k}|^2
     S_t(\\omega)\\,d\\omega` by composite Gauss-Legendre with a bound of the tail
-    (:mod:`flexrail.runtime.quadrature`), :math:`T_k` the loop's response to wheel k.
+    (:mod:`flexrail.runtime.plant.quadrature`), :math:`T_k` the loop's response to wheel k.
 
 Sensor noise enters undelayed: its share of the variance is a Lyapunov solve of the
 loop alone (in the quadrature route, an integral of the same loop's response).
@@ -45,14 +45,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
 
 from flexrail.errors import DesignError, ModelError, ParameterError
-from flexrail.runtime.blocks import (LinearController, TrackBlocks, Vehicle,
-                                     sensor_intensities)
+from flexrail.runtime.plant.blocks import (ExactRMS, LinearController, TrackBlocks, Vehicle,
+                                           sensor_intensities)
 
 __all__ = ["TrackBlocks", "Vehicle", "LinearController", "ContinuousLoop", "ExactRMS",
            "close_loop", "loop_wheel_responses", "exact_psd", "exact_rms", "improvement"]
@@ -98,13 +98,13 @@ def close_loop(vehicle: Vehicle, controller: LinearController | None) -> Continu
     The controller must be strictly proper (D = 0): white sensor noise fed through to a
     force would have infinite variance.
     """
-    from flexrail.runtime.loops import feedback
+    from flexrail.runtime.plant.loops import feedback
     v = vehicle
     outputs = v.performance + v.actuators
     c = controller
     if c is not None and c.is_discrete:
         raise ParameterError("controller", c.name, "a continuous controller (dt None); use "
-                             "flexrail.runtime.sampled for a discrete one")
+                             "flexrail.runtime.plant.sampled for a discrete one")
     if c is not None and (c.sensors != v.sensors or c.actuators != v.actuators):
         raise ParameterError("controller", c.name,
                              f"sensors {list(c.sensors)} and actuators {list(c.actuators)} "
@@ -117,7 +117,7 @@ def close_loop(vehicle: Vehicle, controller: LinearController | None) -> Continu
 def loop_wheel_responses(loop: ContinuousLoop, omega) -> np.ndarray:
     """(outputs, 4, N): :math:`T_k(j\\omega) = C (j\\omega I - A)^{-1}(B^{rate}_k j\\omega
     + B^{disp}_k)`, the response to wheel k's profile, undelayed."""
-    from flexrail.runtime.quadrature import transfer_matrix
+    from flexrail.runtime.plant.quadrature import transfer_matrix
     w = np.atleast_1d(np.asarray(omega, dtype=float))
     return transfer_matrix(loop.A, loop.B_disp, loop.C, w, B_s=loop.B_rate)
 
@@ -136,35 +136,13 @@ def exact_psd(loop: ContinuousLoop, track: TrackBlocks, omega, sensor_noise=None
     out = np.abs(G) ** 2 * track.psd(w)
     V = _noise_intensity(loop, sensor_noise)
     if np.any(V > 0):
-        from flexrail.runtime.quadrature import transfer_matrix
+        from flexrail.runtime.plant.quadrature import transfer_matrix
         Tn = transfer_matrix(loop.A, loop.B_noise, loop.C, w)
         out = out + np.einsum("ojw,j->ow", np.abs(Tn) ** 2, V) / math.pi
     return out
 
 
 # ---------------------------------------------------------------- stationary RMS
-@dataclass(frozen=True)
-class ExactRMS:
-    """Stationary RMS of every loop output on the exact-delay plant.
-
-    ``error`` is the estimated relative error of each RMS; ``method`` says how it was
-    computed (and, for a sampled loop, the sample time).
-    """
-
-    rms: dict[str, float]
-    error: dict[str, float]
-    method: str
-    spectral_abscissa: float
-    details: dict[str, float] = field(default_factory=dict)
-
-    @property
-    def max_error(self) -> float:
-        return max(self.error.values(), default=0.0)
-
-    def __getitem__(self, name: str) -> float:
-        return self.rms[name]
-
-
 def improvement(passive: Mapping[str, float], active: Mapping[str, float]) -> dict[str, float]:
     """Percent RMS reduction of every output that has a non-zero passive RMS."""
     return {k: 100.0 * (1.0 - active[k] / passive[k]) for k in passive
@@ -303,7 +281,7 @@ def exact_rms(vehicle: Vehicle, track: TrackBlocks, controller: LinearController
     ----------
     vehicle, track : the vehicle (16) and the track blocks
     controller : LinearController or None (passive); a discrete one is evaluated by the
-        sampled-data evaluator (:func:`flexrail.runtime.sampled.sampled_exact_rms`)
+        sampled-data evaluator (:func:`flexrail.runtime.plant.sampled.sampled_exact_rms`)
     sensor_noise : mapping sensor -> intensity ((unit)² s), or an array, or None
     method : "lyapunov" (closed form) or "quadrature"
 
@@ -314,7 +292,7 @@ def exact_rms(vehicle: Vehicle, track: TrackBlocks, controller: LinearController
     if method not in METHODS:
         raise ParameterError("method", method, f"one of {', '.join(METHODS)}")
     if controller is not None and controller.is_discrete:
-        from flexrail.runtime.sampled import sampled_exact_rms
+        from flexrail.runtime.plant.sampled import sampled_exact_rms
         return sampled_exact_rms(vehicle, track, controller, sensor_noise)
     loop = close_loop(vehicle, controller)
     _check_stable(loop)
@@ -322,7 +300,7 @@ def exact_rms(vehicle: Vehicle, track: TrackBlocks, controller: LinearController
     if method == "lyapunov":
         var, err_var = _lyapunov_rms(loop, track, V, estimate_error)
     else:
-        from flexrail.runtime.quadrature import delayed_variance
+        from flexrail.runtime.plant.quadrature import delayed_variance
         var, err_var = delayed_variance(loop, track, V, rtol)
     var = np.maximum(var, 0.0)
     rms = np.sqrt(var)

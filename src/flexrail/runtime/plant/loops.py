@@ -43,7 +43,7 @@ class Feedback:
 
 
 def feedback(A, B_ext, Bu, C1, D1, C2, D, controller) -> Feedback:
-    """Close ``controller`` (a :class:`flexrail.runtime.exact.LinearController`, continuous,
+    """Close ``controller`` (a :class:`flexrail.runtime.plant.exact.LinearController`, continuous,
     or None for the passive plant) around the plant (module docstring)."""
     A, B_ext, Bu, C1, D1, C2, D = (np.asarray(M, dtype=float)
                                    for M in (A, B_ext, Bu, C1, D1, C2, D))

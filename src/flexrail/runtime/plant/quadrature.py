@@ -5,7 +5,7 @@ frequencies (pole-residue form when the eigenvectors are well conditioned, else 
 LU solves).  :func:`delayed_variance` integrates the one-sided spectrum of the outputs of
 a loop driven at its wheels by one profile with exact delays, plus undelayed white sensor
 noise, by composite Gauss-Legendre with a bound of the tail: the quadrature route of
-:func:`flexrail.runtime.exact.exact_rms`.
+:func:`flexrail.runtime.plant.exact.exact_rms`.
 """
 
 from __future__ import annotations

@@ -90,9 +90,8 @@ import numpy as np
 import scipy.linalg
 
 from flexrail.errors import DesignError, ModelError, ParameterError
-from flexrail.runtime.blocks import (LinearController, TrackBlocks, Vehicle,
-                                     sensor_intensities)
-from flexrail.runtime.exact import ExactRMS
+from flexrail.runtime.plant.blocks import (ExactRMS, LinearController, TrackBlocks, Vehicle,
+                                           sensor_intensities)
 
 __all__ = ["sampled_exact_rms"]
 
@@ -496,7 +495,7 @@ def sampled_exact_rms(vehicle: Vehicle, track: TrackBlocks, controller: LinearCo
     Parameters
     ----------
     vehicle, track : the vehicle (16) and the track blocks (filter, W, delays)
-    controller : a discrete :class:`~flexrail.runtime.exact.LinearController` (dt set)
+    controller : a discrete :class:`~flexrail.runtime.plant.exact.LinearController` (dt set)
     sensor_noise : mapping sensor -> intensity ((unit)² s), an array, or None when the
         controller does not use its measurements
     phase : None (default) for the variance averaged over the sample period; a time in

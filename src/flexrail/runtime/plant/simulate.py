@@ -2,8 +2,8 @@
 
 Every function takes a continuous-time :class:`control.StateSpace` whose inputs
 are all white noise with intensity matrix ``W`` (``E[w(t) w(t+tau)^T] = W
-delta(tau)``), e.g. :meth:`flexrail.runtime.lqg.Plant.passive_system` with the
-track intensity, or :func:`flexrail.runtime.lqg.closed_loop` with
+delta(tau)``), e.g. :meth:`flexrail.runtime.plant.system.Plant.passive_system` with the
+track intensity, or :func:`flexrail.runtime.control.lqg.closed_loop` with
 ``design.noise_intensity``. RMS values are about zero, not about the mean.
 """
 
@@ -408,12 +408,12 @@ def simulate_wheels(loop, track, sensor_noise, duration: float, dt: float, seed:
                     settle: float = 5.0) -> SimulationResult:
     """Seeded simulation of a loop driven at its wheels by one profile with the delays exact.
 
-    The shaping filter (``track``, a :class:`flexrail.runtime.exact.TrackBlocks`) is run
+    The shaping filter (``track``, a :class:`flexrail.runtime.plant.exact.TrackBlocks`) is run
     on the grid under band-limited white noise (held over a step, covariance W/dt, exact
     zero-order hold); wheel k gets the profile and its rate shifted by exactly ζ_k
     (linear interpolation between grid points where ζ_k is not a multiple of dt); the
     sensor noise is held over a step with covariance V/dt, undelayed.  ``loop`` is a
-    :class:`flexrail.runtime.exact.ContinuousLoop`; the first ``settle`` s after the
+    :class:`flexrail.runtime.plant.exact.ContinuousLoop`; the first ``settle`` s after the
     filter has run for ζ₄ are discarded, so the record starts near stationarity.
     """
     if not (np.isfinite(dt) and dt > 0):

@@ -1,12 +1,12 @@
 """Passive versus active suspension on the exact-delay plant: Tables III-IV, Figs 2-7.
 
 :func:`compare` designs the shipped controller for a parameter set
-(:func:`flexrail.runtime.controller.design_default`: LQG on the Padé-12 design model,
+(:func:`flexrail.runtime.control.design.design_default`: LQG on the Padé-12 design model,
 continuous and 1 ms discrete) and evaluates it where the vehicle lives: on the plant with
-the wheel delays exact (:mod:`flexrail.runtime.exact`, DESIGN.md "Track excitation").
+the wheel delays exact (:mod:`flexrail.runtime.plant.exact`, DESIGN.md "Track excitation").
 For the passive vehicle, the continuous LQG, the 1 ms discrete LQG (sampled-data, when
-:mod:`flexrail.runtime.sampled` is there) and the skyhook baseline (when
-:mod:`flexrail.runtime.skyhook` is there) it gives the stationary RMS of every output and
+:mod:`flexrail.runtime.plant.sampled` is there) and the skyhook baseline (when
+:mod:`flexrail.runtime.control.skyhook` is there) it gives the stationary RMS of every output and
 force with the method's error; the exact PSDs, comfort indices and frequency responses;
 a seeded simulation with exactly shifted wheel inputs (time series, maxima).  Below that,
 labelled, the same controller on the paper's Padé-2 design model, for comparison with the
@@ -23,11 +23,11 @@ from typing import Any, Callable
 import numpy as np
 
 from flexrail.params import PERFORMANCE_OUTPUTS, Parameters
-from flexrail.runtime import comfort
-from flexrail.runtime.exact import (ContinuousLoop, LinearController, close_loop, exact_psd,
+from flexrail.runtime.report import comfort
+from flexrail.runtime.plant.exact import (ContinuousLoop, LinearController, close_loop, exact_psd,
                                     exact_rms, improvement, loop_wheel_responses)
 from flexrail.runtime.model import GeneratedModel, VehicleSystems, load_model, systems
-from flexrail.runtime.simulate import (SimulationResult, maxabs, simulate_wheels,
+from flexrail.runtime.plant.simulate import (SimulationResult, maxabs, simulate_wheels,
                                        simulation_rms, stationary_rms, welch_psd)
 
 # Khadanga & Lee, Tables III and IV (their units; the paper states none for Table III).
@@ -59,7 +59,7 @@ class Comparison:
     params: Parameters
     model: GeneratedModel
     systems: VehicleSystems
-    design: Any                  # flexrail.runtime.design.ControllerDesign
+    design: Any                  # flexrail.runtime.control.design.ControllerDesign
     settings: Settings
     rms: dict[str, dict[str, float]]          # case -> output -> exact RMS
     error: dict[str, float]                   # case -> largest relative method error
@@ -91,18 +91,6 @@ class Comparison:
         return {k: v for k, v in self.improvement("active").items() if k in PERFORMANCE_OUTPUTS}
 
 
-def design(params: Parameters, sys: VehicleSystems):
-    """(plant, LQGDesign): the LQG of ``params``'s weights on the generated complete system
-    (the paper's design model, Padé order ``pade_order``), continuous, unreduced.  Not the
-    shipped controller (:func:`flexrail.runtime.controller.design_default`); kept for the
-    continuous-to-discrete tools and their tests."""
-    from flexrail.runtime.design import lqg_weights
-    from flexrail.runtime.lqg import design_lqg
-    plant = sys.plant()
-    Q, R, V = lqg_weights(params, plant)
-    return plant, design_lqg(plant, Q, R, V)
-
-
 def bending_frequency(sys: VehicleSystems) -> float:
     """Frequency (Hz) of the passive vehicle's mode with the largest q1 participation."""
     A = sys.vehicle["A"]
@@ -118,7 +106,7 @@ def pade_loop_rms(plant, controller: LinearController | None, V) -> dict[str, fl
     if controller is None:
         res = stationary_rms(plant.passive_system(), plant.W)
         return {k: res[k] for k in plant.performance + plant.control_inputs}
-    from flexrail.runtime.loops import feedback
+    from flexrail.runtime.plant.loops import feedback
     f = feedback(plant.A, plant.Bw, plant.Bu, plant.C1, plant.D1, plant.C2, plant.D,
                  controller)
     q, r = plant.Bw.shape[1], plant.C1.shape[0]
@@ -137,8 +125,8 @@ def _comfort(f: np.ndarray, psd: np.ndarray) -> dict[str, float]:
 
 def _skyhook(params, model):
     """The modal skyhook baseline with its shipped gains (tuned on the exact plant at the
-    preset's operating point, :func:`flexrail.runtime.skyhook.tune_skyhook`)."""
-    from flexrail.runtime.skyhook import evaluate_skyhook
+    preset's operating point, :func:`flexrail.runtime.control.skyhook.tune_skyhook`)."""
+    from flexrail.runtime.control.skyhook import evaluate_skyhook
     return evaluate_skyhook(params, model=model)
 
 
@@ -157,8 +145,8 @@ def compare(params: Parameters, model: GeneratedModel | None = None,
 
 
 def _compare(params, model, settings, progress) -> Comparison:
-    from flexrail.runtime.controller import design_default
-    from flexrail.runtime.design import design_plant
+    from flexrail.runtime.control.design import design_default
+    from flexrail.runtime.control.design import design_plant
     timings: dict[str, float] = {}
     say = progress or (lambda msg: None)
     notes: list[str] = []
@@ -231,7 +219,7 @@ def _compare(params, model, settings, progress) -> Comparison:
 
     front = []
     if settings.front_points:
-        from flexrail.runtime.tune import front as trade_off
+        from flexrail.runtime.control.tune import front as trade_off
         t0 = time.perf_counter()
         say(f"trade-off front (Fig. 7): {settings.front_points} points")
         front = trade_off(params, settings.front_points, model, progress=say, maxiter=40)
@@ -262,7 +250,7 @@ def speed_table(params: Parameters, model: GeneratedModel, design, speeds,
     """The default (fixed) controller on the exact plant at other speeds, beside a design
     whose weights are retuned there (Nelder-Mead from the default weights, on the exact
     plant at that speed)."""
-    from flexrail.runtime.tune import margins_of, tune
+    from flexrail.runtime.control.tune import margins_of, tune
     rows = []
     for v in speeds:
         p = replace(params, V=float(v) / 3.6)

@@ -6,7 +6,7 @@ import io
 
 import numpy as np
 
-from flexrail.runtime.comparison import Comparison
+from flexrail.runtime.report.comparison import Comparison
 
 STYLE = {"passive": {"color": "0.45", "lw": 1.0, "label": "passive"},
          "active": {"color": "tab:red", "lw": 1.0, "label": "LQG active"}}
@@ -83,7 +83,7 @@ def _bode(c: Comparison, name: str, unit: str, title: str, sink):
 
 def _front(c: Comparison, sink):
     """Fig. 7: az_center against pitch_acc reduction on the exact plant, other limits held."""
-    from flexrail.runtime.comparison import PAPER_TABLE_III
+    from flexrail.runtime.report.comparison import PAPER_TABLE_III
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 4.2))
     pts = [(e.improvement["pitch_acc"], e.improvement["az_center"]) for e in c.front

@@ -4,8 +4,8 @@ figures beside ours, then the same controller on the Padé design model, labelle
 from __future__ import annotations
 
 from flexrail.params import PERFORMANCE_OUTPUTS, SIGNALS
-from flexrail.runtime.comparison import PAPER_TABLE_III, PAPER_TABLE_IV, Comparison
-from flexrail.runtime.exact import improvement
+from flexrail.runtime.report.comparison import PAPER_TABLE_III, PAPER_TABLE_IV, Comparison
+from flexrail.runtime.plant.exact import improvement
 
 LABELS = {"passive": "passive", "active": "LQG", "discrete": "LQG 1 ms", "skyhook": "skyhook"}
 

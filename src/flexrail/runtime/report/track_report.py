@@ -12,13 +12,13 @@ It composes blocks and restates no formula (DESIGN.md, "The physics exists once"
 * the model comes through :func:`flexrail.runtime.model.load_model` (manifest and stale
   checks) and :func:`~flexrail.runtime.model.systems`; the track blocks (shaping filter,
   W, ζ, the derived Padé coefficients) are the generated ``track_blocks``
-  (:class:`~flexrail.runtime.exact.TrackBlocks`);
-* a Padé model of order n is :func:`flexrail.runtime.blocks.complete_system`, its RMS one
-  Lyapunov solve (:func:`flexrail.runtime.simulate.stationary_rms`);
-* the exact RMS is :func:`flexrail.runtime.exact.exact_rms` (passive);
+  (:class:`~flexrail.runtime.plant.exact.TrackBlocks`);
+* a Padé model of order n is :func:`flexrail.runtime.plant.blocks.complete_system`, its RMS one
+  Lyapunov solve (:func:`flexrail.runtime.plant.simulate.stationary_rms`);
+* the exact RMS is :func:`flexrail.runtime.plant.exact.exact_rms` (passive);
 * the phase error is that of the Padé delay the models use
-  (:func:`flexrail.runtime.blocks.pade_delay`) against :math:`e^{-j\\omega\\tau}`;
-* the coupled bending frequency is :func:`flexrail.runtime.comparison.bending_frequency`;
+  (:func:`flexrail.runtime.plant.blocks.pade_delay`) against :math:`e^{-j\\omega\\tau}`;
+* the coupled bending frequency is :func:`flexrail.runtime.report.comparison.bending_frequency`;
   the uncoupled one the same measure on the generated vehicle with the secondary
   suspension (K_s, C_s) removed, which leaves the body's free-free bending mode alone.
 
@@ -38,11 +38,11 @@ import numpy as np
 
 from flexrail.errors import ModelError, OptionError
 from flexrail.params import MAX_PADE_ORDER, SIGNALS, Parameters
-from flexrail.runtime.blocks import complete_system, pade_delay
-from flexrail.runtime.comparison import bending_frequency
-from flexrail.runtime.exact import TrackBlocks, exact_rms
+from flexrail.runtime.plant.blocks import complete_system, pade_delay
+from flexrail.runtime.report.comparison import bending_frequency
+from flexrail.runtime.plant.exact import TrackBlocks, exact_rms
 from flexrail.runtime.model import GeneratedModel, VehicleSystems, load_model, systems
-from flexrail.runtime.simulate import stationary_rms
+from flexrail.runtime.plant.simulate import stationary_rms
 
 __all__ = ["pade_phase_error", "pade_rms", "uncoupled_bending_frequency", "TrackReport",
            "track_report", "format_track_report"]
@@ -56,7 +56,7 @@ _GENERATED_TOLERANCE = 1e-9
 def pade_phase_error(track: TrackBlocks, tau: float, order: int, omega) -> np.ndarray:
     """Phase of the [n/n] Padé delay minus the exact phase -ωτ, wrapped to (-180°, 180°].
 
-    The delay is :func:`flexrail.runtime.blocks.pade_delay` (the generated coefficients,
+    The delay is :func:`flexrail.runtime.plant.blocks.pade_delay` (the generated coefficients,
     realised as the models use them); ``omega`` in rad/s, the result in degrees.
     """
     A, B, C, D = pade_delay(track, tau, order)

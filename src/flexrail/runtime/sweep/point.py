@@ -1,14 +1,14 @@
 """One point of an operating-envelope sweep, on the exact-delay plant (DESIGN.md).
 
-A sweep (``flexrail sweep``, :mod:`flexrail.runtime.sweep_run`) plans its points here and
+A sweep (``flexrail sweep``, :mod:`flexrail.runtime.sweep.run`) plans its points here and
 evaluates each with :func:`evaluate_point`: the passive vehicle, a *fixed* controller (the
 default design at the preset's operating point, or a ``flexrail-controller/1`` file) and
 a controller *redesigned* at the point with the preset's weights, each judged by
-:func:`flexrail.runtime.exact.exact_rms` (wheel delays exact).  Everything is a
+:func:`flexrail.runtime.plant.exact.exact_rms` (wheel delays exact).  Everything is a
 composition of existing blocks, no physics is restated:
 
 * comfort: the ISO 2631-1 Wk and EN 12299 / ISO 2631-4 Wb weightings
-  (:mod:`flexrail.runtime.comfort`) appended to the vehicle as two more performance
+  (:mod:`flexrail.runtime.report.comfort`) appended to the vehicle as two more performance
   outputs, driven by ``az_center``; their exact RMS is the weighted RMS acceleration
   :math:`a_w` (the integral of the weighted exact PSD, without a frequency grid);
 * an actuator bandwidth: a first-order lag :math:`\\omega_a/(s + \\omega_a)` on each
@@ -36,7 +36,7 @@ import numpy as np
 from flexrail.errors import DesignError, FlexrailError, ParameterError
 from flexrail.params import (FULL_PAYLOAD_KG, Parameters, SweepSpec, load_parameters,
                              sweep_point_parameters)
-from flexrail.runtime.exact import LinearController, Vehicle, exact_rms
+from flexrail.runtime.plant.exact import LinearController, Vehicle, exact_rms
 
 __all__ = ["TARGETS", "CASES", "COMFORT", "SweepContext", "plan_points", "load_controller_json",
            "with_actuator_lag", "with_comfort_outputs", "actuator_margins", "target_margins",
@@ -128,7 +128,7 @@ def load_controller_json(path: str | Path) -> LinearController:
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ParameterError("compute.fixed", str(p), f"is not a JSON file ({exc})") from None
     from flexrail.errors import ModelError
-    from flexrail.runtime.controller_file import read_controller_document
+    from flexrail.runtime.control.controller_file import read_controller_document
     try:
         continuous, _ = read_controller_document(doc, where)
     except ModelError as exc:
@@ -155,7 +155,7 @@ def with_actuator_lag(ctrl: LinearController, bandwidth_hz: float | None) -> Lin
 def with_comfort_outputs(v: Vehicle, signal: str = "az_center") -> Vehicle:
     """The vehicle with the Wk and Wb weightings of ``signal`` as more performance outputs
     (``wk_<signal>``, ``wb_<signal>``): each weighting's states driven by z = C2 x + D u."""
-    from flexrail.runtime.comfort import weighting_statespace
+    from flexrail.runtime.report.comfort import weighting_statespace
     i = v.performance.index(signal)
     A, B3, C2, D = v.A, v.B3, v.C2, v.D
     B1, B2, C1 = v.B1, v.B2, v.C1
@@ -180,7 +180,7 @@ def with_comfort_outputs(v: Vehicle, signal: str = "az_center") -> Vehicle:
 
 def _balanced_sensitivity(Ai, Bi, Ci, omega):
     """|S(jω) - 1/2| of the SISO loop :math:`L = C_i(sI - A_i)^{-1}B_i`, S = 1/(1 + L)."""
-    from flexrail.runtime.quadrature import transfer_matrix
+    from flexrail.runtime.plant.quadrature import transfer_matrix
     Lw = transfer_matrix(Ai, Bi, Ci, np.atleast_1d(omega))[0, 0]
     return np.abs(1.0 / (1.0 + Lw) - 0.5)
 
@@ -265,7 +265,7 @@ def _model(model_dir: str | None):
 
 def make_context(spec: SweepSpec, model_dir: str | None = None) -> SweepContext:
     """The fixed controller (designed once here, or read from its file) and the spec."""
-    from flexrail.runtime.design import design_controller
+    from flexrail.runtime.control.design import design_controller
     from flexrail.runtime.model import systems
     model = _model(model_dir)
     fixed, label = None, "none"
@@ -321,7 +321,7 @@ def _rms_row(case: str, vehicle: Vehicle, sys, ctrl, noise, outs) -> dict[str, A
         error = r.max_error
     except DesignError:
         # the loop is unstable at this point: no stationary RMS
-        from flexrail.runtime.exact import close_loop
+        from flexrail.runtime.plant.exact import close_loop
         rms = {}
         abscissa = close_loop(vehicle, ctrl).spectral_abscissa
         error = math.nan
@@ -353,7 +353,7 @@ def evaluate_point(ctx: SweepContext, index: int, point: Mapping[str, Any]) -> d
     if ctx.fixed is not None:
         controllers.append(("fixed", ctx.fixed))
     if spec.redesigned:
-        from flexrail.runtime.design import design_controller
+        from flexrail.runtime.control.design import design_controller
         try:
             controllers.append(("redesigned",
                                 design_controller(params, sys, dt=None).continuous))
@@ -384,7 +384,7 @@ def evaluate_point(ctx: SweepContext, index: int, point: Mapping[str, Any]) -> d
 def describe(ctx: SweepContext) -> dict[str, Any]:
     """What the results mean (for sweep.json): controllers, payload, comfort, margins."""
     return {
-        "plant": "exact wheel delays (flexrail.runtime.exact, closed form)",
+        "plant": "exact wheel delays (flexrail.runtime.plant.exact, closed form)",
         "controllers": "continuous; fixed = " + ctx.fixed_label + "; redesigned = the "
                        "base's LQG weights designed at each point (continuous)",
         "payload": f"fraction of a full car of {FULL_PAYLOAD_KG:g} kg, added to Mb and, as a "
@@ -397,7 +397,7 @@ def describe(ctx: SweepContext) -> dict[str, Any]:
                    "the other loop closed; gain (dB) and phase (deg) it guarantees",
         "change_pct": "100 (active / passive - 1): negative is a reduction",
         "rms_rel_error": "the largest estimated relative error of the exact RMS figures "
-                         "(flexrail.runtime.exact, residual refinement)",
+                         "(flexrail.runtime.plant.exact, residual refinement)",
         "targets": {k: list(v) for k, v in TARGETS.items()},
         "target_margin": "normalised margin, > 0 met: reduction targets (reduction - "
                          "target) / 100, increase targets (limit - increase) / 100, force "

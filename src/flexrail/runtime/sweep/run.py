@@ -2,7 +2,7 @@
 resuming, and the summary.
 
 The results do not depend on the engine, the worker count or the order in which chunks
-finish: each point is evaluated alone (:func:`flexrail.runtime.sweep.evaluate_point`)
+finish: each point is evaluated alone (:func:`flexrail.runtime.sweep.point.evaluate_point`)
 by a worker with one BLAS thread, from the same inputs (the fixed controller is made
 once by the caller and shipped to the workers), and the table is assembled in point
 order.  Floats are written with ``repr`` (shortest round trip), so equal tables are
@@ -32,7 +32,7 @@ from typing import Any
 
 from flexrail.errors import FlexrailError, ParameterError
 from flexrail.params import SweepSpec, sweep_point_parameters
-from flexrail.runtime.sweep import (TARGETS, SweepContext, columns, describe, evaluate_point,
+from flexrail.runtime.sweep.point import (TARGETS, SweepContext, columns, describe, evaluate_point,
                                     make_context, plan_points)
 
 __all__ = ["SweepPlan", "plan", "run_chunk", "run_sweep", "format_value", "parse_rows",
@@ -71,7 +71,7 @@ class SweepPlan:
 def plan(spec: SweepSpec, model_dir: str | None = None) -> SweepPlan:
     """Plan the sweep: every point's parameter set is validated here (a bad value stops
     the sweep before any work, naming the point), then the fixed controller is made."""
-    from flexrail.runtime.sweep import _model
+    from flexrail.runtime.sweep.point import _model
     points = plan_points(spec)
     for i, p in enumerate(points):
         try:
@@ -285,7 +285,7 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
               write_figures: bool = True,
               log: Callable[[str], None] = lambda s: None) -> SweepOutcome:
     """Run the planned sweep into ``out`` and return every row in point order."""
-    from flexrail.emit import write
+    from flexrail.emit.writer import write   # the one disk writer (DESIGN.md "Writing files")
     out = Path(out)
     jobs = jobs or _cpu_count()
     if jobs < 1:
@@ -347,7 +347,7 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
     if parquet is not None:
         files["results.parquet"] = parquet
     if write_figures:
-        from flexrail.runtime.sweep_figures import render_sweep_figures
+        from flexrail.runtime.sweep.figures import render_sweep_figures
         files.update({f"figures/{k}": v for k, v in render_sweep_figures(p, rows).items()})
     written = write(files, out)
     return SweepOutcome(rows, computed, len(p.points) - computed, seconds, engine,
