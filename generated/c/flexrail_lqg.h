@@ -19,7 +19,7 @@
  *
  * Every coefficient is rounded to 12 significant digits, so that regeneration is
  * byte-identical; the Python controller that flexrail tests this C against holds the same
- * numbers (flexrail.runtime.controller.DiscreteLQG).
+ * numbers (flexrail.runtime.control.discrete.DiscreteLQG).
  *
  * Weights of the design (J = integral of z'Qz + u'Ru, diagonal):
  *   Q (performance outputs):
