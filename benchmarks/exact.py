@@ -33,9 +33,9 @@ from threadpoolctl import threadpool_limits
 
 from flexrail.params import default_parameters
 from flexrail.runtime.report.comparison import pade_loop_rms
-from flexrail.runtime.control.design import design_default
 from flexrail.runtime.control.discrete import DiscreteLQG, sampled_data_loop
-from flexrail.runtime.control.design import balanced_truncation, continuous_controller, design_plant
+from flexrail.runtime.control.design import (balanced_truncation, continuous_controller,
+                                             design_default, design_plant)
 from flexrail.runtime.plant.exact import exact_rms
 from flexrail.runtime.model import load_model, systems
 from flexrail.runtime.plant.sampled import sampled_exact_rms

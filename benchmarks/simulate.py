@@ -25,7 +25,7 @@ from flexrail.runtime.control.unreduced import design
 from flexrail.runtime.control.lqg import closed_loop
 from flexrail.runtime.model import load_model, systems
 from flexrail.runtime.plant.simulate import (_white_noise, simulate, simulation_rms,
-                                       stationary_rms, zoh_response)
+                                             stationary_rms, zoh_response)
 
 
 

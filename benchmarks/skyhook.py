@@ -26,7 +26,7 @@ from flexrail.params import default_parameters, load_parameters
 from flexrail.runtime.plant.exact import exact_rms
 from flexrail.runtime.model import load_model, systems
 from flexrail.runtime.control.skyhook import (evaluate_skyhook, format_result, skyhook_controller,
-                                      skyhook_noise, skyhook_vehicle, tune_skyhook)
+                                              skyhook_noise, skyhook_vehicle, tune_skyhook)
 
 
 

@@ -51,7 +51,7 @@ from flexrail.runtime.plant import blocks  # noqa: E402
 from flexrail.runtime.report.comparison import bending_frequency  # noqa: E402
 from flexrail.runtime.model import load_model, systems  # noqa: E402
 from flexrail.runtime.report.track_report import (format_track_report, pade_phase_error,  # noqa: E402
-                                           track_report)
+                                                  track_report)
 
 FIGURES = Path(os.environ.get("FLEXRAIL_FIGURES") or tempfile.mkdtemp(prefix="flexrail-03-"))
 FIGURES.mkdir(parents=True, exist_ok=True)

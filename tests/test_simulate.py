@@ -17,8 +17,8 @@ from test_lqg import Q_DEFAULT, R_DEFAULT, half_car_plant
 from flexrail.errors import DesignError, ParameterError
 from flexrail.runtime.control.lqg import closed_loop, design_lqg
 from flexrail.runtime.plant.simulate import (SimulationResult, analytic_psd, frequency_response,
-                                       maxabs, simulate, simulation_rms, stationary_covariance,
-                                       stationary_rms, welch_psd, zoh_discretise, zoh_response)
+                                             maxabs, simulate, simulation_rms, stationary_covariance,
+                                             stationary_rms, welch_psd, zoh_discretise, zoh_response)
 
 RHO = [1e-4, 1e-4, 1e-9, 1e-9]
 

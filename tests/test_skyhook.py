@@ -13,8 +13,8 @@ from flexrail.params import default_parameters, load_parameters
 from flexrail.runtime.plant.exact import TrackBlocks, Vehicle, exact_rms
 from flexrail.runtime.model import load_model, systems
 from flexrail.runtime.control.skyhook import (DEFAULT_GAINS, HARD_LIMITS, SkyhookGains,
-                                      evaluate_skyhook, modal_skyhook, skyhook_controller,
-                                      skyhook_vehicle, tune_skyhook, velocity_estimator)
+                                              evaluate_skyhook, modal_skyhook, skyhook_controller,
+                                              skyhook_vehicle, tune_skyhook, velocity_estimator)
 
 P = np.polynomial.polynomial  # coefficients lowest power first
 

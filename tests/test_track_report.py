@@ -28,7 +28,7 @@ from flexrail.errors import OptionError, ParameterError
 from flexrail.params import load_parameters
 from flexrail.runtime.model import load_model, systems
 from flexrail.runtime.report.track_report import (format_track_report, pade_phase_error,
-                                           track_report)
+                                                  track_report)
 
 OUTPUTS = reference.PERFORMANCE_OUTPUTS
 MAX_ORDER = 20                    # flexrail.params.MAX_PADE_ORDER: the report searches to it

@@ -25,10 +25,10 @@ import numpy as np
 from flexrail.params import PERFORMANCE_OUTPUTS, Parameters
 from flexrail.runtime.report import comfort
 from flexrail.runtime.plant.exact import (ContinuousLoop, LinearController, close_loop, exact_psd,
-                                    exact_rms, improvement, loop_wheel_responses)
+                                          exact_rms, improvement, loop_wheel_responses)
 from flexrail.runtime.model import GeneratedModel, VehicleSystems, load_model, systems
 from flexrail.runtime.plant.simulate import (SimulationResult, maxabs, simulate_wheels,
-                                       simulation_rms, stationary_rms, welch_psd)
+                                             simulation_rms, stationary_rms, welch_psd)
 
 # Khadanga & Lee, Tables III and IV (their units; the paper states none for Table III).
 PAPER_TABLE_III = {"az_center": (2.4569, 2.0696), "pitch_acc": (0.2810, 0.2006),
@@ -145,8 +145,7 @@ def compare(params: Parameters, model: GeneratedModel | None = None,
 
 
 def _compare(params, model, settings, progress) -> Comparison:
-    from flexrail.runtime.control.design import design_default
-    from flexrail.runtime.control.design import design_plant
+    from flexrail.runtime.control.design import design_default, design_plant
     timings: dict[str, float] = {}
     say = progress or (lambda msg: None)
     notes: list[str] = []

@@ -33,7 +33,7 @@ from typing import Any
 from flexrail.errors import FlexrailError, ParameterError
 from flexrail.params import SweepSpec, sweep_point_parameters
 from flexrail.runtime.sweep.point import (TARGETS, SweepContext, columns, describe, evaluate_point,
-                                    make_context, plan_points)
+                                          make_context, plan_points)
 
 __all__ = ["SweepPlan", "plan", "run_chunk", "run_sweep", "format_value", "parse_rows",
            "render_table", "summary", "SweepOutcome", "DASK_HINT"]
