@@ -18,7 +18,7 @@ DESIGN = r"""
 import json, numpy as np, threadpoolctl
 from flexrail.params import load_parameters
 from flexrail.runtime.model import load_model, systems
-from flexrail.runtime.controller import design_default
+from flexrail.runtime.control.design import design_default
 p = load_parameters()
 d = design_default(p, systems(load_model(), p))
 c, k = d.continuous, d.discrete
@@ -83,7 +83,7 @@ def test_the_check_tolerance_is_above_the_measured_spread_and_below_a_real_chang
     assert worst < CONTROLLER_TOL <= 1e-9
     # a change of design (2 % on one weight) moves the tables far beyond the tolerance
     from flexrail.params import load_parameters
-    from flexrail.runtime.design import design_controller
+    from flexrail.runtime.control.design import design_controller
     from flexrail.runtime.model import load_model, systems
     base = load_parameters()
     moved = load_parameters(None, [f"lqg.R1={base.lqg.R[0] * 1.02!r}"])

@@ -2,7 +2,7 @@
 resuming, and the summary.
 
 The results do not depend on the engine, the worker count or the order in which chunks
-finish: each point is evaluated alone (:func:`flexrail.runtime.sweep.evaluate_point`)
+finish: each point is evaluated alone (:func:`flexrail.runtime.sweep.point.evaluate_point`)
 by a worker with one BLAS thread, from the same inputs (the fixed controller is made
 once by the caller and shipped to the workers), and the table is assembled in point
 order.  Floats are written with ``repr`` (shortest round trip), so equal tables are
@@ -32,8 +32,8 @@ from typing import Any
 
 from flexrail.errors import FlexrailError, ParameterError
 from flexrail.params import SweepSpec, sweep_point_parameters
-from flexrail.runtime.sweep import (TARGETS, SweepContext, columns, describe, evaluate_point,
-                                    make_context, plan_points)
+from flexrail.runtime.sweep.point import (TARGETS, SweepContext, columns, describe, evaluate_point,
+                                          make_context, plan_points)
 
 __all__ = ["SweepPlan", "plan", "run_chunk", "run_sweep", "format_value", "parse_rows",
            "render_table", "summary", "SweepOutcome", "DASK_HINT"]
@@ -71,7 +71,7 @@ class SweepPlan:
 def plan(spec: SweepSpec, model_dir: str | None = None) -> SweepPlan:
     """Plan the sweep: every point's parameter set is validated here (a bad value stops
     the sweep before any work, naming the point), then the fixed controller is made."""
-    from flexrail.runtime.sweep import _model
+    from flexrail.runtime.sweep.point import _model
     points = plan_points(spec)
     for i, p in enumerate(points):
         try:
@@ -284,7 +284,7 @@ FIXED_FILE = "fixed-controller.json"     # the sweep's fixed controller, as desi
 
 
 def _fixed_document(ctrl) -> str:
-    from flexrail.runtime.controller_file import controller_document
+    from flexrail.runtime.control.controller_file import controller_document
     doc = controller_document(ctrl, None, {"model": ctrl.name, "role": "the sweep's fixed "
                                            "controller, designed once at the base point"})
     return json.dumps(doc, indent=1, sort_keys=True, allow_nan=False) + "\n"
@@ -299,7 +299,7 @@ def _with_fixed_of(out: Path, p: SweepPlan, resume: bool) -> SweepPlan:
         return p
     from dataclasses import replace
 
-    from flexrail.runtime.sweep import load_controller_json
+    from flexrail.runtime.sweep.point import load_controller_json
     fixed = load_controller_json(path)
     if (fixed.sensors, fixed.actuators) != (p.context.fixed.sensors, p.context.fixed.actuators):
         raise FlexrailError(f"{path}: its sensors or actuators are not this sweep's; use "
@@ -312,7 +312,7 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
               write_figures: bool = True,
               log: Callable[[str], None] = lambda s: None) -> SweepOutcome:
     """Run the planned sweep into ``out`` and return every row in point order."""
-    from flexrail.emit import write
+    from flexrail.emit.writer import write   # the one disk writer (DESIGN.md "Writing files")
     out = Path(out)
     jobs = jobs or _cpu_count()
     if jobs < 1:
@@ -378,7 +378,7 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
     if parquet is not None:
         files["results.parquet"] = parquet
     if write_figures:
-        from flexrail.runtime.sweep_figures import render_sweep_figures
+        from flexrail.runtime.sweep.figures import render_sweep_figures
         files.update({f"figures/{k}": v for k, v in render_sweep_figures(p, rows).items()})
     written = write(files, out)
     return SweepOutcome(rows, computed, len(p.points) - computed, seconds, engine,
