@@ -95,7 +95,12 @@ def pade_coefficients(n: int) -> tuple[tuple[sp.Rational, ...], tuple[sp.Rationa
     # sum_i d_i e_(k-i) = 0 with d_0 = 1, n linear equations in d_1 .. d_n.
     M = sp.Matrix(n, n, lambda r, c: e[n + 1 + r - (c + 1)])
     rhs = sp.Matrix(n, 1, lambda r, _: -e[n + 1 + r])
-    d = (sp.Integer(1),) + tuple(M.LUsolve(rhs))
+    # exactly, over the rationals (SymPy's DomainMatrix: the same numbers as Matrix.LUsolve,
+    # without its expression arithmetic, which made orders 1-20 take seconds)
+    from sympy.polys.matrices import DomainMatrix
+    sol = DomainMatrix.from_Matrix(M).convert_to(sp.QQ).lu_solve(
+        DomainMatrix.from_Matrix(rhs).convert_to(sp.QQ)).to_Matrix()
+    d = (sp.Integer(1),) + tuple(sp.Rational(v) for v in sol)
     # ... and N is the truncation of D(p)e^{-p} to degree n.
     num = tuple(sp.Rational(sum(d[i] * e[k - i] for i in range(k + 1))) for k in range(n + 1))
     den = tuple(sp.Rational(c) for c in d)
