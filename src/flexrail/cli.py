@@ -17,7 +17,12 @@ from flexrail.errors import FlexrailError
 
 
 def _add_params(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--params", metavar="FILE", help="TOML parameter file (over the E6 preset)")
+    source = p.add_mutually_exclusive_group()
+    source.add_argument("--params", metavar="FILE", help="TOML parameter file (over the E6 "
+                        "preset)")
+    source.add_argument("--preset", metavar="NAME", help="a shipped parameter file instead: "
+                        "e6_shinkansen (the default) or paper_table3 (the paper's Table III "
+                        "under flexrail's reading of its track input)")
     p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                    help="override one parameter (repeatable), e.g. --set Ks=400000")
 
@@ -135,8 +140,9 @@ def cmd_export_fmu(args) -> int:
 
 
 def _load(args):
-    from flexrail.params import load_parameters
-    return load_parameters(args.params, args.set, getattr(args, "modes", None))
+    from flexrail.params import load_parameters, preset_path
+    path = preset_path(args.preset) if args.preset else args.params
+    return load_parameters(path, args.set, getattr(args, "modes", None))
 
 
 def cmd_generate(args) -> int:

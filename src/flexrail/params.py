@@ -35,6 +35,7 @@ __all__ = [
     "PERFORMANCE_OUTPUTS",
     "DEFAULT_MEASUREMENTS",
     "load_parameters",
+    "preset_path",
     "default_parameters",
     "track_spectra",
     "parse_override",
@@ -565,6 +566,17 @@ def _validate(data: Mapping[str, Any]) -> Parameters:
     pade = _check_int("pade_order", model.get("pade_order", 2), 1, MAX_PADE_ORDER)
     lqg = _lqg(data.get("lqg", {}))
     return Parameters(str(data.get("name", "custom")), vehicle, V, spectrum, modes, pade, lqg)
+
+
+def preset_path(name: str) -> Path:
+    """The parameter file of a preset shipped in ``presets/`` (``--preset NAME``), for
+    :func:`load_parameters`; raises :class:`ParameterError` naming the shipped ones."""
+    folder = resources.files("flexrail.presets")
+    shipped = sorted(f.name[:-len(".toml")] for f in folder.iterdir()
+                     if f.name.endswith(".toml") and f.name != "track_spectra.toml")
+    if name not in shipped:
+        raise ParameterError("--preset", name, f"must be one of {', '.join(shipped)}")
+    return Path(str(folder.joinpath(f"{name}.toml")))
 
 
 def default_parameters() -> Parameters:
