@@ -141,7 +141,7 @@ def cmd_export_fmu(args) -> int:
 
 def _load(args):
     from flexrail.params import load_parameters, preset_path
-    path = preset_path(args.preset) if args.preset else args.params
+    path = preset_path(args.preset) if args.preset is not None else args.params
     return load_parameters(path, args.set, getattr(args, "modes", None))
 
 
