@@ -46,7 +46,7 @@ from flexrail.derive.display import show  # noqa: E402
 from flexrail.derive.symbols import Av, Lb, Lw, Omega_c, Omega_s, V, s  # noqa: E402
 from flexrail.derive.vehicle import VehicleModel  # noqa: E402
 from flexrail.generated import flexrail_model  # noqa: E402
-from flexrail.params import load_parameters  # noqa: E402
+from flexrail.params import load_parameters, track_spectra  # noqa: E402
 from flexrail.runtime import blocks  # noqa: E402
 from flexrail.runtime.comparison import bending_frequency  # noqa: E402
 from flexrail.runtime.model import load_model, systems  # noqa: E402
@@ -290,3 +290,156 @@ print(format_track_report(report))
 assert report.generated_check < 1e-9
 assert report.required_order is not None and report.required_order > params.pade_order
 print(f"\nfigures written to {FIGURES}")
+
+# %% [markdown]
+# ## 6. The paper's Table III under a stated reading of its track input
+#
+# The paper prints its passive RMS (Table III: 2.4569, 0.2810, 0.0278, 0.0264) but neither
+# its speed nor how it read its PSD.  The ratios between the four numbers do not depend
+# on the track's amplitude, only on the spectrum's shape, the speed and the model, so they
+# say what the track must have been.  With DESIGN.md's reading (FRA 6, two cut-offs in
+# rad/m, 300 km/h) the default preset is off by ×3.7, ×7.9, ×13 and ×12.
+#
+# The reading `presets/paper_table3.toml` takes (each line commented there):
+#
+# * the printed form literally, Ω_c in both factors: Ω_s = Ω_c (ERRATA 12, 16);
+# * Ω "in cycle/m": the FRA 6 corner 0.8245 rad/m turned into a frequency in cycles
+#   (V·Ω_c/2π Hz) and then used as rad/s, i.e. Ω_c = 0.8245/2π = 0.131223 rad/m (ERRATA 11,
+#   16); at 345 km/h the track then rolls off at 2.0 Hz, not at 12.6 Hz;
+# * the paper's Padé-2 model; speed and A_v fitted (least squares on the logarithms of
+#   the ratios ours/paper, flexrail's own Padé-2 Lyapunov RMS, `comparison.pade_loop_rms`
+#   on `design.design_plant`: the numbers of `flexrail run`'s Padé section).
+
+# %%
+from scipy.optimize import brentq, least_squares, minimize_scalar  # noqa: E402
+
+from flexrail.params import preset_path  # noqa: E402
+from flexrail.runtime.comparison import PAPER_TABLE_III, pade_loop_rms  # noqa: E402
+from flexrail.runtime.design import design_plant  # noqa: E402
+from flexrail.runtime.exact import exact_rms  # noqa: E402
+
+T3 = ("az_center", "pitch_acc", "travel_front", "travel_rear")
+printed = np.array([2.4569, 0.2810, 0.0278, 0.0264])                 # Table III, passive
+assert np.array_equal(printed, [PAPER_TABLE_III[k][0] for k in T3])
+paper_preset = load_parameters(preset_path("paper_table3"))
+model = load_model()
+
+
+def passive_rms(params, exact: bool = False) -> np.ndarray:
+    sys_ = systems(model, params)
+    if exact:
+        res = exact_rms(sys_.exact_vehicle(), sys_.track).rms
+    else:
+        res = pade_loop_rms(design_plant(sys_, params.pade_order), None, None)
+    return np.array([res[k] for k in T3])
+
+
+def at(speed, Oc, Os=None, Av=None):
+    over = [f"speed_kmh={float(speed)!r}", f"Omega_c={float(Oc)!r}",
+            f"Omega_s={float(Oc if Os is None else Os)!r}"]
+    return load_parameters(preset_path("paper_table3"), over + ([f"Av={Av!r}"] if Av else []))
+
+
+def shape_misfit(params, exact: bool = False) -> tuple[np.ndarray, float]:
+    """log(ours/paper) with the best amplitude removed, and that amplitude's A_v."""
+    d = np.log(passive_rms(params, exact)) - np.log(printed)
+    return d - d.mean(), params.spectrum.Av * math.exp(-2 * d.mean())
+
+
+def worst(params, exact: bool = False) -> float:
+    """The largest |ours/paper - 1| of the four, amplitude refitted."""
+    return float(np.max(np.abs(np.expm1(shape_misfit(params, exact)[0]))))
+
+
+OC = 0.8245 / (2 * math.pi)
+got = passive_rms(paper_preset)
+off = got / printed - 1
+for k, g, pp, o in zip(T3, got, printed, off):
+    print(f"{k:<13} flexrail Padé-2 {g:.5g}   paper {pp:.5g}   {100 * o:+.1f} %")
+# ERRATA 16: the printed form, corner over 2 pi, gives Table III; DESIGN.md's reading cannot
+assert np.all(np.abs(off) < 0.05) and np.max(np.abs(off)) < 0.026
+assert worst(at(345.0, 0.8245, 0.4380)) > 0.5 and worst(load_parameters()) > 0.5
+assert paper_preset.spectrum.Omega_c == paper_preset.spectrum.Omega_s == round(OC, 6)
+corner_hz = paper_preset.V * OC / (2 * math.pi)
+fra_hz = paper_preset.V * 0.8245 / (2 * math.pi)
+print(f"temporal corner {corner_hz:.2f} Hz (FRA 6 read as DESIGN.md reads it: {fra_hz:.1f} Hz)")
+assert 1.95 < corner_hz < 2.05 and 12 < fra_hz < 13
+
+# %% [markdown]
+# **The fit.** With the reading fixed, only the speed moves the ratios.  The least
+# squares optimum is at 344 km/h; the preset rounds it to 345 and A_v to 2.34e-4 m·rad.
+# Every number stays within 5 % from about 310 to 371 km/h, so the speed is not pinned.
+
+# %%
+fit = least_squares(lambda x: shape_misfit(at(x[0], OC))[0], [330.0], x_scale=[30.0])
+v_best = float(fit.x[0])
+_, av_best = shape_misfit(at(v_best, OC))
+print(f"best speed {v_best:.1f} km/h, A_v {av_best:.4g} m rad, worst {100 * worst(at(v_best, OC)):.2f} %")
+assert 340 < v_best < 348 and abs(av_best / paper_preset.spectrum.Av - 1) < 0.01
+band = [brentq(lambda v: worst(at(v, OC)) - 0.05, a, b, xtol=0.5) for a, b in
+        ((250.0, v_best), (v_best, 450.0))]
+print(f"within 5 %: {band[0]:.0f}-{band[1]:.0f} km/h (A_v refitted at each speed)")
+assert 305 < band[0] < 315 and 365 < band[1] < 376
+assert worst(at(320.0, OC)) < 0.05                     # the E6's top speed is inside
+
+# %% [markdown]
+# **What the four numbers pin down: the temporal corner.**  Freeing Ω_c as well (the
+# printed form, Ω_s = Ω_c) and fitting it at each speed, the corner V·Ω_c/2π found stays
+# at 2.0–2.1 Hz from 180 to 450 km/h, while the speed band widens (within 5 % over about
+# 175–460 km/h, within 2 % over 210–330 km/h).  The two-cut-off form of DESIGN.md with both
+# FRA constants over 2π (Ω_s/Ω_c = 0.531) also fits at a corner of about 2.7 Hz, but with
+# the FRA values themselves it would need about 465 km/h: at 345 km/h it is 11 % off.
+
+# %%
+print(" km/h  fitted corner (Hz)  worst")
+corners = {}
+for v in (180.0, 255.0, 345.0, 450.0):
+    r = minimize_scalar(lambda lo: float(np.sum(shape_misfit(at(v, math.exp(lo)))[0] ** 2)),
+                        bounds=(math.log(0.05), math.log(0.5)), method="bounded",
+                        options={"xatol": 1e-4})
+    corners[v] = (v / 3.6 * math.exp(r.x) / (2 * math.pi), worst(at(v, math.exp(r.x))))
+    print(f"{v:5.0f}  {corners[v][0]:18.3f}  {100 * corners[v][1]:5.2f} %")
+assert all(1.95 < c < 2.15 for c, _ in corners.values())
+assert corners[255.0][1] < 0.01 and all(w < 0.05 for _, w in corners.values())
+two_cut = worst(at(345.0, OC, 0.4380 / (2 * math.pi)))
+print(f"two cut-offs, both FRA constants over 2 pi, 345 km/h: worst {100 * two_cut:.0f} %")
+assert two_cut > 0.09
+
+# %% [markdown]
+# **The same reading on the judge.**  With the wheel delays exact the same input gives
+# −3.6 %, −11.5 %, +1.6 %, −1.0 % of the paper's numbers: the pitch acceleration is where
+# the paper's Padé-2 model errs (+10 % against exact here, +34 % at DESIGN.md's 300 km/h
+# FRA 6, section 5).
+
+# %%
+exact_off = passive_rms(paper_preset, exact=True) / printed - 1
+print("exact-delay plant: " + ", ".join(f"{k} {100 * o:+.1f} %" for k, o in zip(T3, exact_off)))
+assert -0.13 < exact_off[1] < -0.10 and np.all(np.abs(exact_off[[0, 2, 3]]) < 0.05)
+
+# %% [markdown]
+# **The implied A_v against the FRA classes.**  As a coefficient, A_v = 2.34 cm²·rad/m is
+# 1.9 × the roughest published class (FRA 1, 1.2107) and 69 × FRA 6.  The reading changes
+# the spectrum's shape, though, so the classes are met at different levels at different
+# frequencies: at 345 km/h the reading's PSD equals the FRA class whose A_v is its ratio to
+# FRA 6 times 0.0339 cm²·rad/m.  It is far rougher than any class at the bounce frequency
+# (1 Hz) and between classes 4 and 5 at the first bending mode (8.4 Hz); only well above
+# the FRA corner (12.6 Hz; both spectra then ∝ Ω⁻⁴) does it settle at A_v/4π² = 0.059,
+# between classes 5 and 6 (0.060 at 100 Hz).
+# The paper's white-noise convention (E{γγᵀ} = 1 with a filter of unstated gain, ERRATA
+# 15) leaves its own A_v unrecoverable; the class it used stays "6" only in name.
+
+# %%
+fra = {name: s.Av for name, s in track_spectra().items() if name.startswith("FRA")}
+fra6_at_v = load_parameters(overrides=[f"speed_kmh={paper_preset.speed_kmh!r}"])
+reading_trk, fra6_trk = systems(model, paper_preset).track, systems(model, fra6_at_v).track
+equivalent = {}
+for f_hz in (1.0, 8.4, 100.0):
+    w_ = np.array([2 * math.pi * f_hz])
+    ratio = float(reading_trk.psd(w_)[0] / fra6_trk.psd(w_)[0])
+    equivalent[f_hz] = ratio * fra["FRA6"] / 1e-4                    # cm^2 rad/m
+    print(f"{f_hz:6.1f} Hz: as FRA with A_v = {equivalent[f_hz]:.3g} cm^2 rad/m")
+print("FRA classes (cm^2 rad/m): " + ", ".join(f"{k} {v / 1e-4:g}" for k, v in fra.items()))
+assert paper_preset.spectrum.Av > 1.9 * fra["FRA1"]
+assert equivalent[1.0] > 10 * fra["FRA1"] / 1e-4
+assert fra["FRA5"] / 1e-4 < equivalent[8.4] < fra["FRA4"] / 1e-4
+assert fra["FRA6"] / 1e-4 < equivalent[100.0] < fra["FRA5"] / 1e-4
