@@ -386,7 +386,7 @@ assert worst(at(320.0, OC)) < 0.05                     # the E6's top speed is i
 # **What the four numbers pin down: the temporal corner.**  Freeing Ω_c as well (the
 # printed form, Ω_s = Ω_c) and fitting it at each speed, the corner V·Ω_c/2π found stays
 # at 2.0–2.1 Hz from 180 to 450 km/h, while the speed band widens (within 5 % over about
-# 175–460 km/h, within 2 % over 210–330 km/h).  The two-cut-off form of DESIGN.md with both
+# 175–460 km/h, within 2 % over about 215–330 km/h).  The two-cut-off form of DESIGN.md with both
 # FRA constants over 2π (Ω_s/Ω_c = 0.531) also fits at a corner of about 2.7 Hz, but with
 # the FRA values themselves it would need about 465 km/h: at 345 km/h it is 11 % off.
 
