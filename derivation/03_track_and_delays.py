@@ -374,7 +374,8 @@ assert 1.95 < corner_hz < 2.05 and 12 < fra_hz < 13
 fit = least_squares(lambda x: shape_misfit(at(x[0], OC))[0], [330.0], x_scale=[30.0])
 v_best = float(fit.x[0])
 _, av_best = shape_misfit(at(v_best, OC))
-print(f"best speed {v_best:.1f} km/h, A_v {av_best:.4g} m rad, worst {100 * worst(at(v_best, OC)):.2f} %")
+print(f"best speed {v_best:.1f} km/h, A_v {av_best:.4g} m rad, "
+      f"worst {100 * worst(at(v_best, OC)):.2f} %")
 assert 340 < v_best < 348 and abs(av_best / paper_preset.spectrum.Av - 1) < 0.01
 band = [brentq(lambda v: worst(at(v, OC)) - 0.05, a, b, xtol=0.5) for a, b in
         ((250.0, v_best), (v_best, 450.0))]
@@ -386,9 +387,9 @@ assert worst(at(320.0, OC)) < 0.05                     # the E6's top speed is i
 # **What the four numbers pin down: the temporal corner.**  Freeing Ω_c as well (the
 # printed form, Ω_s = Ω_c) and fitting it at each speed, the corner V·Ω_c/2π found stays
 # at 2.0–2.1 Hz from 180 to 450 km/h, while the speed band widens (within 5 % over about
-# 175–460 km/h, within 2 % over about 215–330 km/h).  The two-cut-off form of DESIGN.md with both
-# FRA constants over 2π (Ω_s/Ω_c = 0.531) also fits at a corner of about 2.7 Hz, but with
-# the FRA values themselves it would need about 465 km/h: at 345 km/h it is 11 % off.
+# 175–460 km/h, within 2 % over about 215–330 km/h).  The two-cut-off form of DESIGN.md
+# with both FRA constants over 2π (Ω_s/Ω_c = 0.531) also fits at a corner of about 2.7 Hz,
+# but with the FRA values themselves it would need about 465 km/h: at 345 km/h it is 11 % off.
 
 # %%
 print(" km/h  fitted corner (Hz)  worst")
