@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from flexrail.params.load import default_parameters, load_parameters
 from flexrail.params.overrides import parse_override
-from flexrail.params.presets import track_spectra
+from flexrail.params.presets import preset_path, track_spectra
 from flexrail.params.schema import (DEFAULT_MEASUREMENTS, MAX_MODES, MAX_PADE_ORDER,
                                     MAX_SAMPLE_TIME, NOISE_RANGE, PERFORMANCE_OUTPUTS, Q_RANGE,
                                     R_RANGE, SIGNALS, SPEED_KMH, TRACK_SCHEMA, VEHICLE_SCHEMA,
@@ -31,6 +31,7 @@ from flexrail.params.sweep import (FULL_PAYLOAD_KG, MAX_SWEEP_POINTS, SWEEP_DIST
                                    load_sweep_spec, sweep_point_parameters)
 
 __all__ = [
+    "preset_path",
     "ParamSpec",
     "VEHICLE_SCHEMA",
     "TRACK_SCHEMA",

@@ -7,8 +7,10 @@ import copy
 import tomllib
 from functools import lru_cache
 from importlib import resources
+from pathlib import Path
 from typing import Any
 
+from flexrail.errors import ParameterError
 from flexrail.params.schema import _AV_UNITS, TrackSpectrum
 
 
@@ -37,3 +39,15 @@ def _default_data() -> dict[str, Any]:
 def _preset_data() -> dict[str, Any]:
     text = resources.files("flexrail.presets").joinpath("e6_shinkansen.toml").read_text()
     return tomllib.loads(text)
+
+
+def preset_path(name: str) -> Path:
+    """The parameter file of a preset shipped in ``presets/`` (``--preset NAME``), for
+    :func:`flexrail.params.load_parameters`; raises :class:`ParameterError` naming the
+    shipped ones."""
+    folder = resources.files("flexrail.presets")
+    shipped = sorted(f.name[:-len(".toml")] for f in folder.iterdir()
+                     if f.name.endswith(".toml") and f.name != "track_spectra.toml")
+    if name not in shipped:
+        raise ParameterError("--preset", name, f"must be one of {', '.join(shipped)}")
+    return Path(str(folder.joinpath(f"{name}.toml")))
