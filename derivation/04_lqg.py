@@ -56,8 +56,8 @@ Q = np.diag([params.lqg.Q[n] for n in plant.performance])
 R = np.diag(params.lqg.R)
 Qx, N, Rx = plant.C2.T @ Q @ plant.C2, plant.C2.T @ Q @ plant.D, R + plant.D.T @ Q @ plant.D
 Qx, Rx = (Qx + Qx.T) / 2, (Rx + Rx.T) / 2   # symmetric to rounding, as control.care asks
-K_ctrl, _, _ = control.lqr(plant.A, plant.Bu, Qx, Rx, N)
-L_ctrl, _, _ = control.lqe(plant.A, plant.Bw, plant.C1, plant.W, lqg.V)
+K_ctrl, _, _ = control.lqr(plant.A, plant.Bu, Qx, Rx, N, method="scipy")
+L_ctrl, _, _ = control.lqe(plant.A, plant.Bw, plant.C1, plant.W, lqg.V, method="scipy")
 print("max |K - K_control| / max |K| =", np.abs(lqg.K - K_ctrl).max() / np.abs(K_ctrl).max())
 assert np.allclose(lqg.K, K_ctrl, rtol=1e-5, atol=1e-7 * np.abs(K_ctrl).max())
 assert np.allclose(lqg.L, L_ctrl, rtol=1e-5, atol=1e-7 * np.abs(L_ctrl).max())
