@@ -1,0 +1,275 @@
+"""A robust design route: LQG with the actuator in the design model and loop-transfer
+recovery at the plant input (Doyle–Stein), continuous and at 1 ms.
+
+1. **Design model.** The Padé complete system (:func:`flexrail.runtime.control.design.
+   design_plant`, order ``design_pade_order``) with a first-order actuator on each force,
+   :math:`\\dot f = \\omega_a(u_c - f)`, states ordered [vehicle, f, track] so the track
+   states stay exogenous; the force feed-through to the sensors (D1) and the outputs (D)
+   becomes a state column, so D1 = D = 0 from the command (:func:`actuator_design_model`).
+2. **Regulator.** The LQR of that model, Q on the performance outputs, R on the commands.
+3. **Kalman filter** (:func:`kalman_design_model`): the track noise W, the sensors' noise
+   times ``kalman_noise_scale``, and two fictitious process noises,
+
+   .. math::
+
+       q^2 B_u B_u^T \\ \\text{(at the command: LTR, the loop at the input tends to the
+       LQR's as } q \\to \\infty), \\qquad
+       \\beta\\, e_{\\dot q_j} e_{\\dot q_j}^T \\ \\text{(on each bending rate)},
+
+   the second so the estimator does not cancel the lightly damped bending mode it would
+   otherwise trust exactly (without it EI × 0.8 destabilises 46 of the 96 corners).
+4. **Controllers.** Continuous: the observer-based LQG, all states (54 for one bending
+   mode and Padé 12), from :func:`flexrail.runtime.control.lqg.design_lqg` (scaled and
+   Newton-refined).  At ``dt``: the same model discretised as
+   :func:`flexrail.runtime.control.design.discrete_lqg` does (ZOH, Van Loan cost and
+   noise, V/dt), LTR at :math:`q\\cdot` ``ltr_q_discrete_factor``, with the *current*
+   estimator :math:`\\hat x[k|k]` (:func:`discrete_lqg_current`).
+
+.. [1] J. C. Doyle, G. Stein, "Robustness with observers", IEEE Trans. Automatic Control
+   24(4), 1979.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from types import MappingProxyType
+
+import numpy as np
+import scipy.linalg
+
+from flexrail.errors import DesignError, ParameterError
+from flexrail.params import Parameters
+from flexrail.runtime.control.design import (DEFAULT_DT, _van_loan_cost, _van_loan_noise,
+                                             continuous_controller, design_plant)
+from flexrail.runtime.control.lqg import LQGDesign, design_lqg
+from flexrail.runtime.control.riccati import dare
+from flexrail.runtime.control.scaling import Scaling
+from flexrail.runtime.model import VehicleSystems
+from flexrail.runtime.plant.actuator import actuator_rate
+from flexrail.runtime.plant.blocks import LinearController
+from flexrail.runtime.plant.system import Plant
+
+__all__ = ["RobustWeights", "DEFAULT_ROBUST_WEIGHTS", "RobustDesign", "actuator_design_model",
+           "kalman_design_model", "robust_weight_matrices", "discrete_lqg_current",
+           "design_robust"]
+
+
+@dataclass(frozen=True)
+class RobustWeights:
+    """The knobs of the LQG/LTR design (module docstring).
+
+    ``Q``: (output, weight) pairs; ``R``: one weight per command (N⁻²); ``ltr_q``: q of the
+    LTR noise q² B_u B_uᵀ (N s^½); ``bending_noise``: intensity on each bending rate
+    (s⁻³ in q̇'s units); ``actuator_bandwidth_hz``: the actuator of the design model.
+    """
+
+    Q: tuple[tuple[str, float], ...]
+    R: tuple[float, ...]
+    kalman_noise_scale: float
+    ltr_q: float
+    ltr_q_discrete_factor: float = 1.0
+    bending_noise: float = 0.0
+    actuator_bandwidth_hz: float = 20.0
+    design_pade_order: int = 12
+
+    def __post_init__(self) -> None:
+        for name in ("kalman_noise_scale", "actuator_bandwidth_hz"):
+            x = float(getattr(self, name))
+            if not (np.isfinite(x) and x > 0.0):
+                raise ParameterError(f"robust.{name}", x, "a finite number > 0")
+        for name in ("ltr_q", "ltr_q_discrete_factor", "bending_noise"):
+            x = float(getattr(self, name))
+            if not (np.isfinite(x) and x >= 0.0):
+                raise ParameterError(f"robust.{name}", x, "a finite number >= 0")
+        if not all(np.isfinite(r) and r > 0 for r in self.R):
+            raise ParameterError("robust.R", list(self.R), "finite weights > 0")
+        if int(self.design_pade_order) < 1:
+            raise ParameterError("robust.design_pade_order", self.design_pade_order, ">= 1")
+
+    @property
+    def Q_map(self) -> MappingProxyType:
+        return MappingProxyType(dict(self.Q))
+
+
+# Found by scratch tune at 300 km/h, FRA 6, 20 Hz (research: wt-robust/scratch/robust,
+# results.json), rounded to four digits.
+DEFAULT_ROBUST_WEIGHTS = RobustWeights(
+    Q=(("az_center", 2.03), ("pitch_acc", 786.4), ("travel_front", 1.616e5),
+       ("travel_rear", 6.772e4), ("az_front", 1.965e-3), ("az_rear", 1.965e-3)),
+    R=(2.316e-9, 2.46e-10), kalman_noise_scale=3.703, ltr_q=1138.0,
+    ltr_q_discrete_factor=1.065, bending_noise=9.436e-6, actuator_bandwidth_hz=20.0,
+    design_pade_order=12)
+
+
+def actuator_design_model(plant: Plant, n_vehicle: int, bandwidth_hz: float) -> Plant:
+    """``plant`` (states [vehicle, track], the first ``n_vehicle`` the vehicle's) with the
+    first-order actuators: states [vehicle, f, track], inputs the commands.
+
+    .. math::
+
+        A_a = \\begin{bmatrix} A_x & B_x & A_{xw} \\\\ 0 & -\\omega_a I & 0 \\\\
+        0 & 0 & A_w\\end{bmatrix},\\quad B_{u,a} = \\begin{bmatrix} 0 \\\\ \\omega_a I
+        \\\\ 0\\end{bmatrix},\\quad C_{1,a} = [C_{1x}\\ D_1\\ C_{1w}],\\quad
+        C_{2,a} = [C_{2x}\\ D\\ C_{2w}].
+    """
+    wa = actuator_rate(bandwidth_hz)
+    A, Bu, Bw = plant.A, plant.Bu, plant.Bw
+    n, m, nv = A.shape[0], Bu.shape[1], int(n_vehicle)
+    if np.any(Bu[nv:]):
+        raise DesignError("the design model's track states are moved by the forces: "
+                          "n_vehicle does not split vehicle and track")
+    iv, it, f = slice(0, nv), slice(nv, n), slice(nv, nv + m)
+    Aa = np.zeros((n + m, n + m))
+    Aa[iv, iv], Aa[iv, f], Aa[iv, nv + m:] = A[iv, iv], Bu[iv], A[iv, it]
+    Aa[f, f] = -wa * np.eye(m)
+    Aa[nv + m:, iv], Aa[nv + m:, nv + m:] = A[it, iv], A[it, it]
+    Bua = np.zeros((n + m, m))
+    Bua[f] = wa * np.eye(m)
+    Bwa = np.vstack([Bw[iv], np.zeros((m, Bw.shape[1])), Bw[it]])
+
+    def cols(C, D):
+        return np.hstack([C[:, iv], D, C[:, it]])
+    states = plant.states[:nv] + tuple(f"force_{u}" for u in plant.control_inputs) + \
+        plant.states[nv:]
+    return Plant(A=Aa, Bw=Bwa, Bu=Bua, C1=cols(plant.C1, plant.D1),
+                 D1=np.zeros_like(plant.D1), C2=cols(plant.C2, plant.D),
+                 D=np.zeros_like(plant.D), W=plant.W, states=states,
+                 noise_inputs=plant.noise_inputs, control_inputs=plant.control_inputs,
+                 measurements=plant.measurements, performance=plant.performance)
+
+
+def kalman_design_model(plant: Plant, ltr_q: float, bending_noise: float = 0.0) -> Plant:
+    """The plant the Kalman filter is designed for: ``plant`` with the LTR noise of
+    intensity q² at the commands (inputs ``ltr_<u>``, through B_u) and white noise of
+    intensity ``bending_noise`` on the rate of each bending mode (states ``q<j>_dot``,
+    inputs ``bending_q<j>_dot``)."""
+    Bw, W, names = [plant.Bw], [plant.W], list(plant.noise_inputs)
+    if ltr_q > 0.0:
+        m = plant.Bu.shape[1]
+        Bw.append(plant.Bu)
+        W.append(ltr_q * ltr_q * np.eye(m))
+        names += [f"ltr_{u}" for u in plant.control_inputs]
+    if bending_noise > 0.0:
+        idx = [i for i, s in enumerate(plant.states)
+               if s.startswith("q") and s.endswith("_dot") and s[1:-4].isdigit()]
+        if not idx:
+            raise DesignError("bending_noise > 0 but the design model has no bending mode")
+        E = np.zeros((plant.A.shape[0], len(idx)))
+        E[idx, range(len(idx))] = 1.0
+        Bw.append(E)
+        W.append(bending_noise * np.eye(len(idx)))
+        names += [f"bending_{plant.states[i]}" for i in idx]
+    return replace(plant, Bw=np.hstack(Bw), W=scipy.linalg.block_diag(*W),
+                   noise_inputs=tuple(names))
+
+
+def robust_weight_matrices(weights: RobustWeights, plant: Plant, params: Parameters
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Q (diagonal over ``plant.performance``), R (diagonal over the commands) and the
+    sensor intensities of the Kalman filter (``kalman_noise_scale`` × the physical ones)."""
+    Qm = weights.Q_map
+    unknown = sorted(set(Qm) - set(plant.performance))
+    if unknown:
+        raise ParameterError("robust.Q", unknown, f"outputs of {list(plant.performance)}")
+    if len(weights.R) != len(plant.control_inputs):
+        raise ParameterError("robust.R", list(weights.R),
+                             f"one weight per command {list(plant.control_inputs)}")
+    Q = np.diag([float(Qm.get(name, 0.0)) for name in plant.performance])
+    R = np.diag([float(r) for r in weights.R])
+    noise = params.lqg.sensor_noise
+    V = weights.kalman_noise_scale * np.array([noise[s] for s in plant.measurements])
+    return Q, R, V
+
+
+def discrete_lqg_current(plant: Plant, Q, R, V, dt: float, name: str = "lqg_ltr_discrete"
+                         ) -> LinearController:
+    """Discrete LQG at ``dt`` with the current estimator, for a plant with D1 = 0.
+
+    Discretised as :func:`flexrail.runtime.control.design.discrete_lqg` (ZOH, Van Loan
+    cost with its cross term, Van Loan noise, V/dt) and posed in its scaled variables;
+    with the predictor covariance S of the filter's DARE,
+    :math:`M = SC_1^T(C_1SC_1^T + V_d)^{-1}`, the regulator K and the controller state
+    :math:`x_c = \\hat x[k|k-1]`:
+
+    .. math::
+
+        u[k] = -K(I - MC_1)x_c[k] - KM\\,y[k], \\qquad
+        x_c[k+1] = (\\Phi - \\Gamma K)(I - MC_1)x_c[k] + (\\Phi - \\Gamma K)M\\,y[k].
+
+    D ≠ 0: the command uses the sample it is computed from (DESIGN.md's convention).
+    """
+    dt = float(dt)
+    if not (np.isfinite(dt) and 0.0 < dt <= 0.1):
+        raise ParameterError("dt", dt, "a sample time in (0, 0.1] s")
+    if np.any(plant.D1):
+        raise DesignError("the current-estimator form needs D1 = 0 (the command reaches "
+                          "the sensors only through the actuator states)")
+    n, m = plant.Bu.shape
+    V = np.broadcast_to(np.asarray(V, dtype=float), (plant.C1.shape[0],))
+    sc = Scaling.for_design(plant.A, plant.Bw, plant.W, Q, R, V, plant.D)
+    A, Bw, Bu, C1, _, C2, D = sc.matrices(plant.A, plant.Bw, plant.Bu, plant.C1, plant.D1,
+                                         plant.C2, plant.D)
+    Qs, Rs, Vs, Ws = sc.weights(Q, R, V, plant.W)
+    CD = np.hstack([C2, D])
+    Mc = CD.T @ Qs @ CD
+    Mc[n:, n:] += Rs
+    Md, Psi = _van_loan_cost(A, Bu, Mc, dt)
+    Phi, Gu = Psi[:n, :n], Psi[:n, n:]
+    Wd = _van_loan_noise(A, Bw @ Ws @ Bw.T, dt)
+    Vd = Vs / dt
+    try:
+        K = dare(Phi, Gu, Md[:n, :n], Md[n:, n:], Md[:n, n:], "regulator").K
+        S = dare(Phi.T, C1.T, Wd, Vd, None, "estimator").X
+    except DesignError as exc:
+        raise DesignError(f"{exc} at dt = {dt:g} s") from None
+    Mk = S @ C1.T @ np.linalg.inv(C1 @ S @ C1.T + Vd)
+    F = Phi - Gu @ K
+    for what, Acl in (("regulator", F), ("estimator", Phi - Phi @ Mk @ C1)):
+        rho = float(np.max(np.abs(np.linalg.eigvals(Acl))))
+        if not rho < 1.0:
+            raise DesignError(f"the discrete {what} at dt = {dt:g} s is not stable "
+                              f"(spectral radius {rho:.6g})")
+    Imc = np.eye(n) - Mk @ C1
+    back = Scaling._map
+    return LinearController(back(F @ Imc, 1.0 / sc.x, 1.0 / sc.x), sc.estimator(F @ Mk),
+                            sc.regulator(-K @ Imc), back(-K @ Mk, 1.0 / sc.u, 1.0 / sc.y),
+                            plant.measurements, plant.control_inputs, dt, name,
+                            tuple(f"xhat_{s}" for s in plant.states))
+
+
+@dataclass(frozen=True, eq=False)
+class RobustDesign:
+    """One LQG/LTR design: the controllers, the actuator design model and the weights."""
+
+    continuous: LinearController
+    discrete: LinearController | None
+    plant: Plant                 # the design model with the actuators
+    lqg: LQGDesign               # the continuous design (its plant: with the Kalman noises)
+    weights: RobustWeights
+    description: str
+
+
+def design_robust(params: Parameters, sys: VehicleSystems,
+                  weights: RobustWeights = DEFAULT_ROBUST_WEIGHTS,
+                  dt: float | None = DEFAULT_DT) -> RobustDesign:
+    """The LQG/LTR controllers of ``weights`` for the vehicle and track of ``sys``
+    (sensors: ``sys.sensors``, noise: ``params.lqg.sensor_noise``); one BLAS thread, as
+    :func:`flexrail.runtime.control.design.design_controller`, so the design is the same
+    across kernels to the Riccati solvers' accuracy."""
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1):
+        w = weights
+        plant = actuator_design_model(design_plant(sys, int(w.design_pade_order)),
+                                      len(sys.states), w.actuator_bandwidth_hz)
+        Q, R, V = robust_weight_matrices(w, plant, params)
+        lqg = design_lqg(kalman_design_model(plant, w.ltr_q, w.bending_noise), Q, R, V)
+        cont = continuous_controller(lqg, "lqg_ltr")
+        desc = (f"LQG/LTR on the Padé-{w.design_pade_order} design model with "
+                f"{w.actuator_bandwidth_hz:g} Hz first-order actuators ({cont.n_states} "
+                f"states, q = {w.ltr_q:g})")
+        disc = None
+        if dt is not None:
+            kd = kalman_design_model(plant, w.ltr_q * w.ltr_q_discrete_factor, w.bending_noise)
+            disc = discrete_lqg_current(kd, Q, R, V, dt, "lqg_ltr_discrete")
+            desc += f"; current-estimator LQG/LTR at dt = {dt:g} s ({disc.n_states} states)"
+    return RobustDesign(cont, disc, plant, lqg, w, desc)
