@@ -12,10 +12,12 @@ composition of existing blocks, no physics is restated:
   outputs, driven by ``az_center``; their exact RMS is the weighted RMS acceleration
   :math:`a_w` (the integral of the weighted exact PSD, without a frequency grid);
 * an actuator bandwidth: a first-order lag :math:`\\omega_a/(s + \\omega_a)` on each
-  force, appended to the controller (:func:`with_actuator_lag`);
+  force, appended to the controller (:func:`flexrail.runtime.plant.actuator.
+  with_actuator_lag`, re-exported here);
 * margins at the actuator input, loop at a time (:func:`actuator_margins`): the plant
   from u to y has no delay (the delays act on the track input only), so the loop broken
-  at actuator i, :math:`L_i(s)`, is rational; python-control's disk margin of it.
+  at actuator i is rational; its disk margin from
+  :func:`flexrail.runtime.control.margins.disk_margins`.
 
 Controllers are continuous (the sampled-data evaluation of a discrete controller costs
 far more per point); the results say so.
@@ -36,6 +38,8 @@ import numpy as np
 from flexrail.errors import DesignError, FlexrailError, ParameterError
 from flexrail.params import (FULL_PAYLOAD_KG, Parameters, SweepSpec, load_parameters,
                              sweep_point_parameters)
+from flexrail.runtime.control.margins import disk_margins, input_loop
+from flexrail.runtime.plant.actuator import with_actuator_lag
 from flexrail.runtime.plant.exact import LinearController, Vehicle, exact_rms
 
 __all__ = ["TARGETS", "CASES", "COMFORT", "SweepContext", "plan_points", "load_controller_json",
@@ -136,22 +140,6 @@ def load_controller_json(path: str | Path) -> LinearController:
     return continuous
 
 
-def with_actuator_lag(ctrl: LinearController, bandwidth_hz: float | None) -> LinearController:
-    """``ctrl`` followed by a first-order lag :math:`\\omega_a/(s + \\omega_a)` on each force
-    (:math:`\\omega_a = 2\\pi f_a`): states [xc; xl], :math:`\\dot x_l = \\omega_a(C x_c +
-    D y - x_l)`, u = x_l.  None or inf: the ideal actuator, ``ctrl`` itself."""
-    if bandwidth_hz is None or bandwidth_hz == math.inf:
-        return ctrl
-    wa = 2.0 * math.pi * float(bandwidth_hz)
-    nc, m = ctrl.n_states, len(ctrl.actuators)
-    A = np.block([[ctrl.A, np.zeros((nc, m))], [wa * ctrl.C, -wa * np.eye(m)]])
-    B = np.vstack([ctrl.B, wa * ctrl.D])
-    C = np.hstack([np.zeros((m, nc)), np.eye(m)])
-    return LinearController(A, B, C, np.zeros_like(ctrl.D), ctrl.sensors, ctrl.actuators,
-                            None, f"{ctrl.name} + {bandwidth_hz:g} Hz actuators",
-                            ctrl.states + tuple(f"lag_{u}" for u in ctrl.actuators))
-
-
 def with_comfort_outputs(v: Vehicle, signal: str = "az_center") -> Vehicle:
     """The vehicle with the Wk and Wb weightings of ``signal`` as more performance outputs
     (``wk_<signal>``, ``wb_<signal>``): each weighting's states driven by z = C2 x + D u."""
@@ -178,57 +166,17 @@ def with_comfort_outputs(v: Vehicle, signal: str = "az_center") -> Vehicle:
                    v.actuators)
 
 
-def _balanced_sensitivity(Ai, Bi, Ci, omega):
-    """|S(jω) - 1/2| of the SISO loop :math:`L = C_i(sI - A_i)^{-1}B_i`, S = 1/(1 + L)."""
-    from flexrail.runtime.plant.quadrature import transfer_matrix
-    Lw = transfer_matrix(Ai, Bi, Ci, np.atleast_1d(omega))[0, 0]
-    return np.abs(1.0 / (1.0 + Lw) - 0.5)
-
-
 def actuator_margins(v: Vehicle, ctrl: LinearController,
                      omega: np.ndarray = MARGIN_OMEGA) -> dict[str, float]:
-    """Disk margins at the actuator input, one loop at a time (the others closed).
-
-    Break the loop at actuator i: inject v at u_i, the other forces fed back, and read
-    the controller's force command u_c,i.  The return ratio :math:`L_i = -T_{v \\to u_{c,i}}`
-    (negative-feedback convention; the plant from u to y has no delay, so it is rational).
-    The balanced disk margin (Seiler, Packard & Gahinet 2020, skew 0) is
-    :math:`\\alpha = 1/\\max_\\omega |S(j\\omega) - 1/2|`, :math:`S = 1/(1 + L_i)`: the
-    maximum on ``omega`` (pole-residue frequency response), refined between the grid's
-    neighbours by a bounded scalar search; it guarantees the gain variations
-    :math:`[(1 - \\alpha/2)/(1 + \\alpha/2), (1 + \\alpha/2)/(1 - \\alpha/2)]` (reported in
-    dB, the upper one) and phase variations :math:`\\pm 2\\arctan(\\alpha/2)` (deg),
-    as ``control.disk_margins`` defines them (a test compares the two).  A closed loop
-    that is not stable has no margins (NaN).
-    """
-    import scipy.optimize
-    n, nc = v.A.shape[0], ctrl.n_states
-    Am = np.block([[v.A, np.zeros((n, nc))], [ctrl.B @ v.C1, ctrl.A]])
-    Bm = np.vstack([v.B3, ctrl.B @ v.D1])
-    Cm = np.hstack([np.zeros((len(ctrl.actuators), n)), ctrl.C])
-    stable = bool(np.max(np.linalg.eigvals(Am + Bm @ Cm).real) < 0.0)
-    out: dict[str, float] = {}
-    for i, u in enumerate(ctrl.actuators):
-        if not stable:
-            out.update({f"disk_margin.{u}": math.nan, f"disk_gm_db.{u}": math.nan,
-                        f"disk_pm_deg.{u}": math.nan})
-            continue
-        P = np.eye(len(ctrl.actuators))
-        P[i, i] = 0.0
-        Ai, Bi, Ci = Am + Bm @ P @ Cm, Bm[:, i:i + 1], -Cm[i:i + 1]
-        mag = _balanced_sensitivity(Ai, Bi, Ci, omega)
-        k = int(np.argmax(mag))
-        lo, hi = omega[max(k - 1, 0)], omega[min(k + 1, omega.size - 1)]
-        res = scipy.optimize.minimize_scalar(
-            lambda w: -_balanced_sensitivity(Ai, Bi, Ci, w)[0], bounds=(lo, hi),
-            method="bounded", options={"xatol": 1e-9 * hi})
-        peak = max(float(mag[k]), -float(res.fun))
-        alpha = 1.0 / peak
-        gmax = (1.0 + alpha / 2.0) / (1.0 - alpha / 2.0) if alpha < 2.0 else math.inf
-        out[f"disk_margin.{u}"] = alpha
-        out[f"disk_gm_db.{u}"] = 20.0 * math.log10(gmax) if gmax < math.inf else math.inf
-        out[f"disk_pm_deg.{u}"] = math.degrees(2.0 * math.atan(alpha / 2.0))
-    return out
+    """Disk margins at the actuator input, one loop at a time (the others closed):
+    ``disk_margin.<u>``, ``disk_gm_db.<u>`` and ``disk_pm_deg.<u>`` of
+    :func:`flexrail.runtime.control.margins.disk_margins` on the loop broken at the forces
+    (``ctrl`` produces them: an actuator lag is on its side, :func:`with_actuator_lag`).
+    A closed loop that is not stable has no margins (NaN)."""
+    dm = disk_margins(input_loop(v, ctrl), omega)
+    flat = dm.as_dict()
+    return {f"{k}.{u}": flat[f"{k}.{u}"] for u in ctrl.actuators
+            for k in ("disk_margin", "disk_gm_db", "disk_pm_deg")}
 
 
 def target_margins(passive: Mapping[str, float], active: Mapping[str, float]
