@@ -61,7 +61,8 @@ def load_parameters(path: str | Path | None = None, overrides: Iterable[str] = (
     data = _default_data()
     if path is not None:
         user = _read_toml(Path(path))
-        known = {"name", "source", "base", "vehicle", "operation", "track", "model", "lqg"}
+        known = {"name", "source", "base", "vehicle", "operation", "track", "model", "lqg",
+                 "actuator"}
         for key in user:
             if key not in known:
                 raise ParameterError(key, user[key],
@@ -69,7 +70,7 @@ def load_parameters(path: str | Path | None = None, overrides: Iterable[str] = (
         for key in ("name", "source", "base"):
             if key in user and not isinstance(user[key], str):
                 raise ParameterError(key, user[key], "must be a string")
-        for key in ("vehicle", "operation", "track", "model", "lqg"):
+        for key in ("vehicle", "operation", "track", "model", "lqg", "actuator"):
             if key in user:
                 _table(key, user[key])
         base = user.get("base")
@@ -77,7 +78,8 @@ def load_parameters(path: str | Path | None = None, overrides: Iterable[str] = (
             # a file without `base` describes its vehicle and operating point completely;
             # track, model and LQG settings default to the preset's
             data = {"vehicle": {}, "operation": {}, "track": data["track"],
-                    "model": data["model"], "lqg": data["lqg"]}
+                    "model": data["model"], "lqg": data["lqg"],
+                    "actuator": data.get("actuator", {})}
         elif base != "e6_shinkansen":
             raise ParameterError("base", base, "must be 'e6_shinkansen' (the built-in preset)")
         for key, value in user.items():

@@ -38,6 +38,8 @@ def _apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> None:
             data.setdefault("vehicle", {})[name] = value
         elif name == "speed_kmh":
             data.setdefault("operation", {})["speed_kmh"] = value
+        elif name == "actuator_bandwidth_hz":
+            data.setdefault("actuator", {})["bandwidth_hz"] = value
         elif name in ("spectrum", "Av", "Omega_c", "Omega_s"):
             data.setdefault("track", {})[name] = value
         elif name in ("modes", "pade_order"):
@@ -63,7 +65,7 @@ def _apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> None:
                                      "lqg.kalman_noise_scale")
         else:
             known = [s.name for s in VEHICLE_SCHEMA] + [
-                "speed_kmh", "spectrum", "Av", "Omega_c", "Omega_s", "modes", "pade_order",
-                "lqg.Q.<output>", "lqg.R1", "lqg.R2", "lqg.sensor_noise.<sensor>", "lqg.sensors",
+                "speed_kmh", "actuator_bandwidth_hz", "spectrum", "Av", "Omega_c", "Omega_s",
+                "modes", "pade_order", "lqg.Q.<output>", "lqg.R1", "lqg.R2", "lqg.sensor_noise.<sensor>", "lqg.sensors",
                 "lqg.design_pade_order", "lqg.controller_states", "lqg.kalman_noise_scale"]
             raise ParameterError(name, value, f"unknown parameter; known: {', '.join(known)}")

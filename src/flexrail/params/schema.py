@@ -93,6 +93,12 @@ VEHICLE_SCHEMA: tuple[ParamSpec, ...] = (
 # by 100, rounded outward: wavelengths of about 6 cm to 30 km.
 SPEED_KMH = ParamSpec("speed_kmh", "km/h", "vehicle speed", 1.0, 600.0)
 
+# The actuators (DESIGN.md, "Physical conventions"): each force follows its command
+# through a first-order lag of this bandwidth.  Secondary-suspension actuators have
+# 10-30 Hz; 0.1 Hz-100 kHz spans every real one; inf is the paper's ideal actuator.
+ACTUATOR_BANDWIDTH = ParamSpec("actuator_bandwidth_hz", "Hz", "bandwidth of each actuator's "
+                               "first-order lag (inf: the paper's ideal actuator)", 0.1, 1e5)
+
 # Operating point and track (eqs 17-19).  V is derived from speed_kmh.
 TRACK_SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("V", "m/s", "vehicle speed (given as speed_kmh in km/h)",
@@ -159,6 +165,7 @@ class Parameters:
     modes: int
     pade_order: int
     lqg: LQGSettings
+    actuator_bandwidth_hz: float = math.inf     # the preset gives 20 Hz
 
     @property
     def speed_kmh(self) -> float:
@@ -186,6 +193,21 @@ def _check_float(spec: ParamSpec, value: Any, name: str | None = None) -> float:
     if not spec.admits(v):
         raise ParameterError(name or spec.name, value, spec.allowed)
     return v
+
+
+def check_bandwidth(value: Any, name: str = "actuator_bandwidth_hz") -> float:
+    """An actuator bandwidth in Hz: a number in the schema's range, or inf (ideal)."""
+    allowed = (f"must be a number in [{ACTUATOR_BANDWIDTH.low:g}, "
+               f"{ACTUATOR_BANDWIDTH.high:g}] Hz, or inf (the ideal actuator)")
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(name, value, allowed)
+    try:
+        v = float(value)
+    except OverflowError:
+        raise ParameterError(name, value, allowed) from None
+    if v == math.inf or ACTUATOR_BANDWIDTH.admits(v):
+        return v
+    raise ParameterError(name, value, allowed)
 
 
 def _table(name: str, value: Any, what: str = "a table") -> Mapping[str, Any]:

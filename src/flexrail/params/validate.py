@@ -4,6 +4,8 @@ against the schema, each fault a :class:`flexrail.errors.ParameterError` naming 
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import replace
 from typing import Any, Mapping
 
@@ -13,7 +15,7 @@ from flexrail.params.schema import (MAX_MODES, MAX_PADE_ORDER, DEFAULT_MEASUREME
                                     NOISE_RANGE, PERFORMANCE_OUTPUTS, Q_RANGE, R_RANGE,
                                     SIGNALS, SPEED_KMH, _TRACK, LQGSettings, ParamSpec,
                                     Parameters, TrackSpectrum, _check_float, _check_int,
-                                    _check_vehicle, _table)
+                                    _check_vehicle, _table, check_bandwidth)
 
 
 def _spectrum(track: Mapping[str, Any]) -> TrackSpectrum:
@@ -112,4 +114,11 @@ def _validate(data: Mapping[str, Any]) -> Parameters:
     modes = _check_int("modes", model.get("modes", 1), 1, MAX_MODES)
     pade = _check_int("pade_order", model.get("pade_order", 2), 1, MAX_PADE_ORDER)
     lqg = _lqg(data.get("lqg", {}))
-    return Parameters(str(data.get("name", "custom")), vehicle, V, spectrum, modes, pade, lqg)
+    actuator = dict(_table("actuator", data.get("actuator", {})))
+    for key in actuator:
+        if key != "bandwidth_hz":
+            raise ParameterError(f"actuator.{key}", actuator[key],
+                                 "unknown actuator setting; known: bandwidth_hz")
+    bandwidth = check_bandwidth(actuator.get("bandwidth_hz", math.inf))
+    return Parameters(str(data.get("name", "custom")), vehicle, V, spectrum, modes, pade, lqg,
+                      bandwidth)

@@ -25,7 +25,7 @@ import numpy as np
 
 from flexrail.runtime.plant.blocks import LinearController, Vehicle
 
-__all__ = ["is_ideal", "actuator_rate", "with_actuator_lag", "actuated_vehicle"]
+__all__ = ["is_ideal", "actuator_rate", "with_actuator_lag", "actuated_vehicle", "judged_rms"]
 
 
 def is_ideal(bandwidth_hz: float | None) -> bool:
@@ -85,3 +85,27 @@ def actuated_vehicle(v: Vehicle, bandwidth_hz: float | None) -> Vehicle:
     return Vehicle(A, np.vstack([v.B1, zero]), np.vstack([v.B2, zero]), B3, C1,
                    np.zeros_like(v.D1), C2, np.zeros((C2.shape[0], m)), v.states + forces,
                    v.sensors, v.performance + forces, v.actuators)
+
+
+def judged_rms(vehicle: Vehicle, track, controller: LinearController | None, sensor_noise,
+               bandwidth_hz: float | None):
+    """The exact-delay RMS of ``controller`` on ``vehicle`` with the actuators of
+    ``bandwidth_hz`` between its commands and the forces (DESIGN.md: the judge includes
+    them); ``u1``, ``u2`` are then the forces, which Table IV limits.
+
+    A continuous controller takes the lag on its side (:func:`with_actuator_lag`); a
+    sampled one drives the actuated vehicle (:func:`actuated_vehicle`), whose force
+    outputs replace the commands.
+    """
+    from flexrail.runtime.plant.exact import exact_rms
+    if controller is None or is_ideal(bandwidth_hz):
+        return exact_rms(vehicle, track, controller, sensor_noise)
+    if not controller.is_discrete:
+        return exact_rms(vehicle, track, with_actuator_lag(controller, bandwidth_hz),
+                         sensor_noise)
+    from dataclasses import replace
+    res = exact_rms(actuated_vehicle(vehicle, bandwidth_hz), track, controller, sensor_noise)
+    rms, err = dict(res.rms), dict(res.error)
+    for u in vehicle.actuators:
+        rms[u], err[u] = rms.pop(f"force_{u}"), err.pop(f"force_{u}")
+    return replace(res, rms=rms, error=err)

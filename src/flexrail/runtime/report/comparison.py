@@ -22,6 +22,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from flexrail.errors import FlexrailError
 from flexrail.params import PERFORMANCE_OUTPUTS, Parameters
 from flexrail.runtime.report import comfort
 from flexrail.runtime.plant.exact import (ContinuousLoop, LinearController, close_loop, exact_psd,
@@ -79,6 +80,7 @@ class Comparison:
     notes: list = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
     accuracy: dict[str, float] = field(default_factory=dict)   # design_accuracy
+    robustness: list = field(default_factory=list)   # report.robustness.RobustnessRow
 
     @property
     def cases(self) -> tuple[str, ...]:
@@ -129,6 +131,31 @@ def _skyhook(params, model):
     preset's operating point, :func:`flexrail.runtime.control.skyhook.tune_skyhook`)."""
     from flexrail.runtime.control.skyhook import evaluate_skyhook
     return evaluate_skyhook(params, model=model)
+
+
+def _robustness_document(c) -> dict | None:
+    from flexrail.runtime.report.robustness import robustness_document
+    return robustness_document(c.robustness, c.params.actuator_bandwidth_hz) \
+        if c.robustness else None
+
+
+def _robustness(params, sys, design, sky, V) -> list:
+    """Each controller of the run, and the LQG/LTR design that carries the actuator in its
+    design model, behind the parameter set's actuators (:mod:`.robustness`)."""
+    from flexrail.runtime.control.robust import design_robust
+    from flexrail.runtime.report.robustness import robustness_rows
+    controllers = {"LQG (shipped)": design.continuous}
+    if design.discrete is not None:
+        controllers["LQG 1 ms"] = design.discrete
+    try:
+        robust = design_robust(params, sys)
+        controllers["LQG/LTR, 20 Hz"] = robust.continuous
+        if robust.discrete is not None:
+            controllers["LQG/LTR 1 ms"] = robust.discrete
+    except FlexrailError:          # another structure (more modes, other sensors)
+        pass
+    # (the skyhook reads other sensors, az_center among them: not in this table yet)
+    return robustness_rows(sys, params.actuator_bandwidth_hz, controllers, V)
 
 
 def compare(params: Parameters, model: GeneratedModel | None = None,
@@ -187,6 +214,12 @@ def _compare(params, model, settings, progress) -> Comparison:
     step("exact_rms", t0)
 
     t0 = time.perf_counter()
+    say(f"robustness behind {params.actuator_bandwidth_hz:g} Hz actuators: disk margins, "
+        f"actuator bandwidth range, the LQG/LTR design")
+    robustness = _robustness(params, sys, design, sky, V)
+    step("robustness", t0)
+
+    t0 = time.perf_counter()
     pade_plant = design_plant(sys, params.pade_order)
     pade2 = {"passive": pade_loop_rms(pade_plant, None, V),
              "active": pade_loop_rms(pade_plant, design.continuous, V)}
@@ -235,7 +268,7 @@ def _compare(params, model, settings, progress) -> Comparison:
                       {k: simulation_rms(sims[k]) for k in sims},
                       {k: maxabs(sims[k]) for k in sims}, comfort_idx, f, psd, welch,
                       response, sims, bending_frequency(sys), sky, front, speeds, notes,
-                      timings, accuracy)
+                      timings, accuracy, robustness)
 
 
 @dataclass(frozen=True)
@@ -300,6 +333,7 @@ def results_document(c: Comparison, figures: list[str]) -> dict[str, Any]:
                        "discrete_stable": None if c.design.discrete is None
                        else c.design.discrete.is_stable,
                        "accuracy": dict(c.accuracy)},
+        "robustness": _robustness_document(c),
         "front": [{"az_center": e.improvement.get("az_center"),
                    "pitch_acc": e.improvement.get("pitch_acc")} for e in c.front],
         "speeds": [{"speed_kmh": r.speed_kmh, "fixed": r.fixed, "retuned": r.retuned,

@@ -81,6 +81,9 @@ def format_tables(c: Comparison) -> str:
                          f"{r.retuned.get('az_center', float('nan')):>13.1f}%"
                          f"{r.retuned.get('pitch_acc', float('nan')):>13.1f}%"
                          f"{'met' if r.retuned_meets else 'MISSED':>9}")
+    if c.robustness:
+        from flexrail.runtime.report.robustness import format_robustness
+        lines += ["", format_robustness(c.robustness, p.actuator_bandwidth_hz)]
     for note in c.notes:
         lines.append(f"note: {note}")
     return "\n".join(lines)

@@ -1,0 +1,127 @@
+"""Whether a controller can go on a vehicle: each controller of a run on the exact-delay
+plant with the actuators of the parameter set, its disk margins at the actuator commands,
+the actuator bandwidths it survives, and its own stability (issue 17, DESIGN.md
+"Robustness of the default controller").
+
+Table III reports the controllers with ideal actuators, as the paper does. This table
+puts the same controllers, and the LQG/LTR design that carries the actuator in its design
+model (:mod:`flexrail.runtime.control.robust`), behind first-order actuators of
+``actuator_bandwidth_hz`` (default 20 Hz).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from flexrail.errors import FlexrailError
+from flexrail.runtime.control.margins import (BandwidthRange, DiskMargins, bandwidth_range,
+                                              disk_gain_phase, disk_margins, input_loop)
+from flexrail.runtime.control.tune import margins_of
+from flexrail.runtime.plant.actuator import judged_rms
+from flexrail.runtime.plant.blocks import LinearController
+
+__all__ = ["RobustnessRow", "robustness_rows", "format_robustness", "robustness_document"]
+
+
+@dataclass(frozen=True)
+class RobustnessRow:
+    """One controller behind the actuators: None figures where its loop is unstable."""
+
+    label: str
+    states: int
+    controller_stable: bool
+    improvement: dict[str, float] | None      # % reduction of each output against passive
+    forces: dict[str, float] | None           # RMS force of each actuator, N
+    meets_targets: bool | None
+    margins: DiskMargins
+    bandwidth: BandwidthRange
+
+
+def robustness_rows(sys, bandwidth_hz: float, controllers: dict[str, LinearController],
+                    sensor_noise) -> list[RobustnessRow]:
+    """A :class:`RobustnessRow` for each of ``controllers`` (label -> controller)."""
+    veh, trk = sys.exact_vehicle(), sys.track
+    passive = judged_rms(veh, trk, None, None, None).rms
+    around = bandwidth_hz if math.isfinite(bandwidth_hz) else 20.0
+    rows = []
+    for label, ctrl in controllers.items():
+        try:
+            active = judged_rms(veh, trk, ctrl, sensor_noise, bandwidth_hz).rms
+        except FlexrailError:                 # an unstable loop has no stationary RMS
+            active = None
+        imp = forces = meets = None
+        if active is not None:
+            imp = {k: 100.0 * (1.0 - active[k] / passive[k]) for k in passive
+                   if k in active and passive[k] > 0.0}
+            forces = {u: active[u] for u in ctrl.actuators}
+            meets = min(margins_of(passive, active)[0].values()) >= 0.0
+        dm = disk_margins(input_loop(veh, ctrl, bandwidth_hz))
+        bw = bandwidth_range(veh, ctrl, around_hz=around)
+        rows.append(RobustnessRow(label, ctrl.n_states, ctrl.is_stable, imp, forces, meets,
+                                  dm, bw))
+    return rows
+
+
+def _pct(row: RobustnessRow, key: str) -> str:
+    return "unstable" if row.improvement is None else f"{row.improvement[key]:.1f}%"
+
+
+def _range(bw: BandwidthRange) -> str:
+    if math.isnan(bw.min_hz):
+        worst = max(bw.unstable_hz, default=math.nan)
+        return (f"unstable on the grid from {bw.floor_hz:g} to {worst:.3g} Hz"
+                + ("; stable with ideal ones" if bw.ideal_stable else ""))
+    lo = f"<= {bw.floor_hz:g}" if bw.min_hz <= bw.floor_hz else f"{bw.min_hz:.3g}"
+    hi = "ideal" if math.isinf(bw.max_hz) else f"{bw.max_hz:.3g}"
+    return f"{lo} Hz to {hi}" + ("" if math.isinf(bw.max_hz) or not bw.ideal_stable
+                                 else " (and ideal)")
+
+
+def format_robustness(rows: list[RobustnessRow], bandwidth_hz: float) -> str:
+    """The robustness table of ``flexrail run``."""
+    actuator = ("ideal actuators" if math.isinf(bandwidth_hz)
+                else f"first-order actuators of {bandwidth_hz:g} Hz")
+    lines = [f"Robustness on the EXACT-DELAY plant with {actuator} (disk margins at the "
+             f"actuator commands, symmetric; alpha 1.0 guarantees +-9.5 dB and +-53 deg)",
+             f"{'controller':<20}{'states':>7}{'az_center':>11}{'pitch_acc':>11}"
+             f"{'travel f/r':>16}{'u1/u2 RMS N':>15}{'targets':>9}"
+             f"{'disk u1':>9}{'u2':>7}{'both':>7}  stable for actuators of"]
+    for r in rows:
+        travel = ("" if r.improvement is None else
+                  f"{-r.improvement['travel_front']:+.1f}/{-r.improvement['travel_rear']:+.1f}%")
+        force = "" if r.forces is None else "/".join(f"{v:.0f}" for v in r.forces.values())
+        meets = "-" if r.meets_targets is None else ("met" if r.meets_targets else "missed")
+        dm = r.margins
+        cells = [f"{dm.loop_at_a_time[0]:.2f}", f"{dm.loop_at_a_time[-1]:.2f}",
+                 f"{dm.simultaneous:.2f}"] if dm.stable else ["-", "-", "-"]
+        lines.append(f"{r.label:<20}{r.states:>7}{_pct(r, 'az_center'):>11}"
+                     f"{_pct(r, 'pitch_acc'):>11}{travel:>16}{force:>15}{meets:>9}"
+                     f"{cells[0]:>9}{cells[1]:>7}{cells[2]:>7}  {_range(r.bandwidth)}"
+                     + ("" if r.controller_stable else "; the controller alone is UNSTABLE"))
+    best = [r for r in rows if r.margins.stable]
+    if best:
+        r = max(best, key=lambda r: r.margins.simultaneous)
+        g, p = disk_gain_phase(r.margins.simultaneous)
+        lines.append(f"  {r.label}: both inputs at once tolerate +-{g:.1f} dB and "
+                     f"+-{p:.0f} deg together (mu-based disk margin "
+                     f"{r.margins.simultaneous:.2f}; the sigma-bar bound "
+                     f"{r.margins.unstructured:.2f})")
+    return "\n".join(lines)
+
+
+def robustness_document(rows: list[RobustnessRow], bandwidth_hz: float) -> dict[str, Any]:
+    """JSON-safe figures for ``flexrail run --json`` (NaN and inf as null and "inf")."""
+    def num(x):
+        return None if x is None or (isinstance(x, float) and math.isnan(x)) else (
+            "inf" if isinstance(x, float) and math.isinf(x) else x)
+    return {"actuator_bandwidth_hz": num(float(bandwidth_hz)),
+            "controllers": {r.label: {
+                "states": r.states, "controller_stable": r.controller_stable,
+                "improvement_percent": r.improvement, "forces_rms": r.forces,
+                "meets_targets": r.meets_targets,
+                "disk_margins": {k: num(v) for k, v in r.margins.as_dict().items()},
+                "stable_bandwidth_hz": [num(r.bandwidth.min_hz), num(r.bandwidth.max_hz)],
+                "stable_with_ideal_actuator": r.bandwidth.ideal_stable}
+                for r in rows}}

@@ -1,0 +1,83 @@
+"""run's robustness table: the controllers behind the parameter set's actuators, checked
+against python-control's own interconnection and disk margins (independent of
+flexrail's loop assembly and margin code)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import control
+import numpy as np
+import pytest
+
+from flexrail.cli import main
+from flexrail.params import load_parameters
+from flexrail.runtime.control.design import design_default
+from flexrail.runtime.control.robust import design_robust
+from flexrail.runtime.model import load_model, systems
+from flexrail.runtime.report.robustness import robustness_rows
+
+
+@pytest.fixture(scope="module")
+def case():
+    p = load_parameters()
+    s = systems(load_model(), p)
+    return p, s, design_default(p, s), design_robust(p, s)
+
+
+def _loop_poles_by_python_control(s, ctrl, bandwidth_hz: float) -> np.ndarray:
+    """The closed loop vehicle + actuators + controller, assembled by python-control."""
+    v = s.vehicle
+    plant = control.ss(v["A"], v["B3"], v["C1"], v["D1"])          # forces -> sensors
+    wa = 2 * math.pi * bandwidth_hz
+    act = control.ss(-wa * np.eye(2), wa * np.eye(2), np.eye(2), np.zeros((2, 2)))
+    k = control.ss(ctrl.A, ctrl.B, ctrl.C, ctrl.D)                # sensors -> commands
+    open_loop = plant * act * k                                   # sensors -> sensors
+    eye = control.ss(np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((4, 0)), np.eye(4))
+    loop = control.feedback(open_loop, eye, sign=1)               # u = +K y
+    return np.linalg.eigvals(loop.A)
+
+
+def test_the_defaults_are_a_20_hz_actuator_and_inf_is_the_papers_ideal_one():
+    assert load_parameters().actuator_bandwidth_hz == 20.0
+    assert load_parameters(None, ["actuator_bandwidth_hz=inf"]).actuator_bandwidth_hz == math.inf
+
+
+def test_rows_say_what_python_control_says_of_each_loop(case):
+    p, s, design, robust = case
+    rows = robustness_rows(s, 20.0, {"lqg": design.continuous, "ltr": robust.continuous},
+                           design.sensor_noise)
+    by = {r.label: r for r in rows}
+    # the shipped LQG is unstable behind 20 Hz actuators; the LQG/LTR design is stable
+    assert np.max(_loop_poles_by_python_control(s, design.continuous, 20.0).real) > 0
+    assert np.max(_loop_poles_by_python_control(s, robust.continuous, 20.0).real) < 0
+    assert by["lqg"].improvement is None and not by["lqg"].margins.stable
+    assert by["ltr"].meets_targets is True and by["ltr"].margins.stable
+    # the loop-at-a-time margin at u1 (u2 closed) from python-control's disk_margins
+    v = s.vehicle
+    wa = 2 * math.pi * 20.0
+    plant = control.ss(v["A"], v["B3"], v["C1"], v["D1"]) * control.ss(
+        -wa * np.eye(2), wa * np.eye(2), np.eye(2), np.zeros((2, 2)))
+    k = control.ss(robust.continuous.A, robust.continuous.B, robust.continuous.C,
+                   robust.continuous.D)
+    L = -k * plant                                    # broken at the commands, u = +K y
+    inner = control.feedback(L, control.ss(np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((2, 0)),
+                                           np.diag([0.0, 1.0])), sign=-1)
+    omega = 2 * np.pi * np.geomspace(0.05, 500, 3000)
+    alpha, _, _ = control.disk_margins(inner[0, 0], omega, skew=0.0)
+    assert by["ltr"].margins.loop_at_a_time[0] == pytest.approx(float(np.min(alpha)), rel=2e-3)
+
+
+def test_run_prints_the_table_and_writes_it_to_its_json(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert main(["run", "--no-figures", "--front", "0", "--out", str(tmp_path / "res"),
+                 "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "Robustness on the EXACT-DELAY plant with first-order actuators of 20 Hz" in text
+    doc = json.loads(out.read_text())["robustness"]
+    assert doc["actuator_bandwidth_hz"] == 20.0
+    ltr = doc["controllers"]["LQG/LTR, 20 Hz"]
+    assert ltr["meets_targets"] is True and ltr["disk_margins"]["disk_margin.u1"] >= 1.0
+    assert ltr["disk_margins"]["disk_margin.simultaneous"] >= 0.8
+    assert doc["controllers"]["LQG (shipped)"]["improvement_percent"] is None
