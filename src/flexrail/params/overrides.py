@@ -56,16 +56,19 @@ def _apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> None:
                     r[int(name[-1]) - 1] = value
                     section["R"] = r
             elif name in ("lqg.sensors", "lqg.design_pade_order", "lqg.controller_states",
-                          "lqg.kalman_noise_scale"):
+                          "lqg.kalman_noise_scale", "lqg.ltr_q", "lqg.ltr_q_discrete_factor",
+                          "lqg.bending_noise"):
                 section[parts[1]] = value
             else:
                 raise ParameterError(name, value, "unknown LQG setting; use lqg.Q.<output>, "
                                      "lqg.R1, lqg.R2, lqg.sensor_noise.<sensor>, lqg.sensors, "
                                      "lqg.design_pade_order, lqg.controller_states, "
-                                     "lqg.kalman_noise_scale")
+                                     "lqg.kalman_noise_scale, lqg.ltr_q, "
+                                     "lqg.ltr_q_discrete_factor, lqg.bending_noise")
         else:
             known = [s.name for s in VEHICLE_SCHEMA] + [
                 "speed_kmh", "actuator_bandwidth_hz", "spectrum", "Av", "Omega_c", "Omega_s",
                 "modes", "pade_order", "lqg.Q.<output>", "lqg.R1", "lqg.R2", "lqg.sensor_noise.<sensor>", "lqg.sensors",
-                "lqg.design_pade_order", "lqg.controller_states", "lqg.kalman_noise_scale"]
+                "lqg.design_pade_order", "lqg.controller_states", "lqg.kalman_noise_scale",
+                "lqg.ltr_q", "lqg.ltr_q_discrete_factor", "lqg.bending_noise"]
             raise ParameterError(name, value, f"unknown parameter; known: {', '.join(known)}")

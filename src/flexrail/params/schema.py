@@ -152,6 +152,13 @@ class LQGSettings:
     # the Kalman filter is designed for kalman_noise_scale times the sensors' noise (a
     # design knob: a slower estimator; the figures always use the physical noise)
     kalman_noise_scale: float = 1.0
+    # loop-transfer recovery (Doyle-Stein): ltr_q > 0 designs the LQG/LTR route, with the
+    # actuators in the design model, fictitious noise ltr_q^2 Bu Bu' at the commands in
+    # the Kalman filter (times ltr_q_discrete_factor at 1 ms) and bending_noise on each
+    # bending rate (flexrail.runtime.control.robust); 0: the paper's LQG
+    ltr_q: float = 0.0
+    ltr_q_discrete_factor: float = 1.0
+    bending_noise: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,7 @@ def _lqg(section: Mapping[str, Any]) -> LQGSettings:
     """Validate the ``[lqg]`` table (already merged over the preset's)."""
     section = _table("lqg", section)
     known = {"sensors", "Q", "R", "sensor_noise", "design_pade_order", "controller_states",
-             "kalman_noise_scale"}
+             "kalman_noise_scale", "ltr_q", "ltr_q_discrete_factor", "bending_noise"}
     for key in section:
         if key not in known:
             raise ParameterError(f"lqg.{key}", section[key],
@@ -88,7 +88,13 @@ def _lqg(section: Mapping[str, Any]) -> LQGSettings:
     states = _check_int("lqg.controller_states", section.get("controller_states", 0), 0, 200)
     scale = _weight("lqg.kalman_noise_scale", section.get("kalman_noise_scale", 1.0),
                     (1e-3, 1e3), "")
-    return LQGSettings(tuple(sensors), q, r, noise, design_order, states, scale)
+    ltr_q = _weight("lqg.ltr_q", section.get("ltr_q", 0.0), (0.0, 1e8), "N s^1/2")
+    ltr_factor = _weight("lqg.ltr_q_discrete_factor", section.get("ltr_q_discrete_factor", 1.0),
+                         (1e-3, 1e3), "")
+    bending = _weight("lqg.bending_noise", section.get("bending_noise", 0.0), (0.0, 1.0),
+                      "s^-3")
+    return LQGSettings(tuple(sensors), q, r, noise, design_order, states, scale, ltr_q,
+                       ltr_factor, bending)
 
 
 def _weight(name: str, v: Any, bounds: tuple[float, float], unit: str) -> float:

@@ -42,19 +42,21 @@ import scipy.linalg
 
 from flexrail.errors import DesignError, ParameterError
 from flexrail.params import Parameters
-from flexrail.runtime.plant.blocks import complete_system
 from flexrail.runtime.plant.exact import LinearController
 from flexrail.runtime.control.lqg import LQGDesign, design_lqg
 from flexrail.runtime.plant.system import Plant
 from flexrail.runtime.model import VehicleSystems
+from flexrail.runtime.control.design_model import (DEFAULT_DT, _van_loan_cost, _van_loan_noise,
+                                                   continuous_controller, design_plant,
+                                                   lqg_controller, lqg_weights)
 from flexrail.runtime.control.riccati import care, dare
+from flexrail.runtime.control.robust import actuator_design_model, robust_on, weights_of
 from flexrail.runtime.control.scaling import Scaling
 
 __all__ = ["DEFAULT_DT", "ControllerDesign", "design_plant", "lqg_weights",
            "continuous_controller", "discrete_lqg", "balanced_truncation", "design_controller",
            "design_default", "design_default_from_rendered", "design_accuracy"]
 
-DEFAULT_DT = 1e-3     # s, the sample time of the shipped discrete controller
 
 
 @dataclass(frozen=True, eq=False)
@@ -73,32 +75,6 @@ class ControllerDesign:
     def sensor_noise(self) -> dict[str, float]:
         """The physical sensor noise intensities (what the figures use)."""
         return dict(self.weights["V"])
-
-
-def design_plant(sys: VehicleSystems, order: int) -> Plant:
-    """The complete system (19) with Padé order ``order``: the LQG's design model."""
-    c = complete_system(sys.vehicle, sys.track, order)
-    sensors, perf = tuple(sys.sensors), tuple(sys.performance)
-    nw = c["A"].shape[0] - len(sys.states)
-    states = tuple(sys.states) + ("zw1", "zw1_dot") + tuple(
-        f"d{k}_{i}" for k in (2, 3, 4) for i in range(1, order + 1))
-    if len(states) != len(sys.states) + nw:  # pragma: no cover - a property of blocks
-        raise DesignError("the design model's track states do not match its order")
-    # C1, D1 are the vehicle's, whose sensors systems() selected (model.select_sensors)
-    return Plant(A=c["A"], Bw=c["B1"], Bu=c["B2"], C1=c["C1"], D1=c["D1"],
-                 C2=c["C2"], D=c["D"], W=np.array([[float(c["W"])]]), states=states,
-                 noise_inputs=("gamma",), control_inputs=tuple(sys.actuators),
-                 measurements=sensors, performance=perf)
-
-
-def lqg_weights(params: Parameters, plant: Plant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Q (diagonal over the performance outputs), R (diagonal) and the sensor intensities
-    the Kalman filter is designed for (``kalman_noise_scale`` times the physical ones)."""
-    lqg = params.lqg
-    Q = np.diag([lqg.Q.get(name, 0.0) for name in plant.performance])
-    R = np.diag(lqg.R)
-    V = lqg.kalman_noise_scale * np.array([lqg.sensor_noise[s] for s in plant.measurements])
-    return Q, R, V
 
 
 def exogenous_lqr(plant: Plant, Q, R, n_vehicle: int) -> np.ndarray:
@@ -136,49 +112,6 @@ def exogenous_lqr(plant: Plant, Q, R, n_vehicle: int) -> np.ndarray:
         raise DesignError("no stabilising solution of the regulator Riccati equation")
     Pxw = scipy.linalg.solve_sylvester(Acl.T, Aw, -Px @ Axw)
     return sc.regulator(np.hstack([Kx, np.linalg.solve(Rx, B.T @ Pxw)]))
-
-
-def lqg_controller(plant: Plant, K: np.ndarray, L: np.ndarray, name: str = "lqg"
-                   ) -> LinearController:
-    """The observer-based controller of gains K, L on ``plant``:
-    :math:`\\dot{\\hat x} = (A - B_uK - L(C_1 - D_1K))\\hat x + L y`, u = -K x̂."""
-    Ac = plant.A - plant.Bu @ K - L @ (plant.C1 - plant.D1 @ K)
-    return LinearController(Ac, L, -K, np.zeros((K.shape[0], L.shape[1])),
-                            plant.measurements, plant.control_inputs, None, name,
-                            tuple(f"xhat_{s}" for s in plant.states))
-
-
-def continuous_controller(design: LQGDesign, name: str = "lqg") -> LinearController:
-    """The LQG controller y -> u: :math:`\\dot{\\hat x} = A_c\\hat x + L y`, u = -K x̂."""
-    return LinearController(design.Ac, design.Bc, -design.K,
-                            np.zeros((design.K.shape[0], design.Bc.shape[1])),
-                            design.measurements, design.control_inputs, None, name,
-                            tuple(f"xhat_{s}" for s in design.states))
-
-
-def _van_loan_cost(A, B, M, dt):
-    """:math:`\\int_0^{dt} \\Psi(t)^T M \\Psi(t)\\,dt` with
-    :math:`\\Psi(t) = e^{[A\\ B; 0\\ 0]t}` (the cost of a held input over a sample)."""
-    n, m = B.shape
-    Ab = np.zeros((n + m, n + m))
-    Ab[:n, :n], Ab[:n, n:] = A, B
-    k = n + m
-    H = np.zeros((2 * k, 2 * k))
-    H[:k, :k], H[:k, k:], H[k:, k:] = -Ab.T, M, Ab
-    E = scipy.linalg.expm(H * dt)
-    Md = E[k:, k:].T @ E[:k, k:]
-    return 0.5 * (Md + Md.T), E[k:, k:]
-
-
-def _van_loan_noise(A, G, dt):
-    """Covariance of :math:`\\int_0^{dt} e^{A(dt-s)} w(s)\\,ds` for white w of intensity
-    G (n x n): :math:`\\int_0^{dt} e^{At} G e^{A^Tt}dt`."""
-    n = A.shape[0]
-    H = np.zeros((2 * n, 2 * n))
-    H[:n, :n], H[:n, n:], H[n:, n:] = -A, G, A.T
-    E = scipy.linalg.expm(H * dt)
-    Wd = E[n:, n:].T @ E[:n, n:]
-    return 0.5 * (Wd + Wd.T)
 
 
 def discrete_lqg(plant: Plant, Q, R, V, dt: float, name: str = "lqg_discrete"
@@ -285,6 +218,9 @@ def _design_controller(params: Parameters, sys: VehicleSystems, dt: float | None
                        ) -> ControllerDesign:
     order = params.lqg.design_pade_order
     plant = design_plant(sys, order)
+    if params.lqg.ltr_q > 0.0:
+        plant = actuator_design_model(plant, len(sys.states), params.actuator_bandwidth_hz)
+        return _ltr_design(params, plant, dt)
     Q, R, V = lqg_weights(params, plant)
     lqg = design_lqg(plant, Q, R, V)
     cont = continuous_controller(lqg)
@@ -303,6 +239,16 @@ def _design_controller(params: Parameters, sys: VehicleSystems, dt: float | None
         desc += (f"; Kalman filter designed for {params.lqg.kalman_noise_scale:g} x the "
                  f"sensor noise")
     return ControllerDesign(cont, disc, plant, lqg, order, weights, desc)
+
+
+def _ltr_design(params: Parameters, plant: Plant, dt: float | None) -> ControllerDesign:
+    """The LQG/LTR route (``lqg.ltr_q`` > 0) on a design model with the actuators."""
+    r = robust_on(plant, params, weights_of(params), dt)
+    weights = {"Q": dict(params.lqg.Q),
+               "R": {u: float(v) for u, v in zip(plant.control_inputs, params.lqg.R)},
+               "V": {s: float(params.lqg.sensor_noise[s]) for s in plant.measurements}}
+    return ControllerDesign(r.continuous, r.discrete, plant, r.lqg,
+                            params.lqg.design_pade_order, weights, r.description)
 
 
 def design_default(params: Parameters, sys, dt: float = DEFAULT_DT):
@@ -368,13 +314,19 @@ def design_accuracy(params: Parameters, design: ControllerDesign, rel: float = 1
     from threadpoolctl import threadpool_limits
     with threadpool_limits(limits=1):
         plant = _perturbed(design.plant, rel, seed)
-        Q, R, V = lqg_weights(params, plant)
         out = {}
-        cont = continuous_controller(design_lqg(plant, Q, R, V))
-        if params.lqg.controller_states:
-            cont, _ = balanced_truncation(cont, params.lqg.controller_states)
+        if params.lqg.ltr_q > 0.0:
+            again = _ltr_design(params, plant, None if design.discrete is None
+                                else design.discrete.dt)
+            cont, disc = again.continuous, again.discrete
+        else:
+            Q, R, V = lqg_weights(params, plant)
+            cont = continuous_controller(design_lqg(plant, Q, R, V))
+            if params.lqg.controller_states:
+                cont, _ = balanced_truncation(cont, params.lqg.controller_states)
+            disc = None if design.discrete is None else discrete_lqg(
+                plant, Q, R, V, design.discrete.dt)
         out["continuous"] = _table_spread(design.continuous, cont)
         if design.discrete is not None:
-            disc = discrete_lqg(plant, Q, R, V, design.discrete.dt)
             out["discrete"] = _table_spread(design.discrete, disc)
     return out

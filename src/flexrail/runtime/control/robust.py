@@ -39,18 +39,19 @@ import scipy.linalg
 
 from flexrail.errors import DesignError, ParameterError
 from flexrail.params import Parameters
-from flexrail.runtime.control.design import (DEFAULT_DT, _van_loan_cost, _van_loan_noise,
-                                             continuous_controller, design_plant)
+from flexrail.runtime.control.design_model import (DEFAULT_DT, _van_loan_cost, _van_loan_noise,
+                                                   continuous_controller, design_plant)
 from flexrail.runtime.control.lqg import LQGDesign, design_lqg
 from flexrail.runtime.control.riccati import dare
 from flexrail.runtime.control.scaling import Scaling
 from flexrail.runtime.model import VehicleSystems
-from flexrail.runtime.plant.actuator import actuator_rate
+from flexrail.runtime.plant.actuator import actuator_rate, is_ideal
 from flexrail.runtime.plant.blocks import LinearController
 from flexrail.runtime.plant.system import Plant
 
 __all__ = ["RobustWeights", "DEFAULT_ROBUST_WEIGHTS", "RobustDesign", "actuator_design_model",
-           "kalman_design_model", "robust_weight_matrices", "discrete_lqg_current",
+           "kalman_design_model", "robust_weight_matrices", "discrete_lqg_current", "weights_of",
+           "robust_on",
            "design_robust"]
 
 
@@ -75,7 +76,7 @@ class RobustWeights:
     def __post_init__(self) -> None:
         for name in ("kalman_noise_scale", "actuator_bandwidth_hz"):
             x = float(getattr(self, name))
-            if not (np.isfinite(x) and x > 0.0):
+            if not (x > 0.0 and (np.isfinite(x) or name == "actuator_bandwidth_hz")):
                 raise ParameterError(f"robust.{name}", x, "a finite number > 0")
         for name in ("ltr_q", "ltr_q_discrete_factor", "bending_noise"):
             x = float(getattr(self, name))
@@ -112,6 +113,8 @@ def actuator_design_model(plant: Plant, n_vehicle: int, bandwidth_hz: float) -> 
         \\\\ 0\\end{bmatrix},\\quad C_{1,a} = [C_{1x}\\ D_1\\ C_{1w}],\\quad
         C_{2,a} = [C_{2x}\\ D\\ C_{2w}].
     """
+    if is_ideal(bandwidth_hz):      # the paper's ideal actuator: the plant as it is
+        return plant
     wa = actuator_rate(bandwidth_hz)
     A, Bu, Bw = plant.A, plant.Bu, plant.Bw
     n, m, nv = A.shape[0], Bu.shape[1], int(n_vehicle)
@@ -249,6 +252,18 @@ class RobustDesign:
     description: str
 
 
+def weights_of(params: Parameters) -> RobustWeights:
+    """The LQG/LTR knobs of a parameter set: its ``[lqg]`` weights and LTR settings, the
+    actuators of ``[actuator]`` in the design model."""
+    lqg = params.lqg
+    return RobustWeights(Q=tuple(lqg.Q.items()), R=tuple(lqg.R),
+                         kalman_noise_scale=lqg.kalman_noise_scale, ltr_q=lqg.ltr_q,
+                         ltr_q_discrete_factor=lqg.ltr_q_discrete_factor,
+                         bending_noise=lqg.bending_noise,
+                         actuator_bandwidth_hz=params.actuator_bandwidth_hz,
+                         design_pade_order=lqg.design_pade_order)
+
+
 def design_robust(params: Parameters, sys: VehicleSystems,
                   weights: RobustWeights = DEFAULT_ROBUST_WEIGHTS,
                   dt: float | None = DEFAULT_DT) -> RobustDesign:
@@ -258,18 +273,26 @@ def design_robust(params: Parameters, sys: VehicleSystems,
     across kernels to the Riccati solvers' accuracy."""
     from threadpoolctl import threadpool_limits
     with threadpool_limits(limits=1):
-        w = weights
-        plant = actuator_design_model(design_plant(sys, int(w.design_pade_order)),
-                                      len(sys.states), w.actuator_bandwidth_hz)
-        Q, R, V = robust_weight_matrices(w, plant, params)
-        lqg = design_lqg(kalman_design_model(plant, w.ltr_q, w.bending_noise), Q, R, V)
-        cont = continuous_controller(lqg, "lqg_ltr")
-        desc = (f"LQG/LTR on the Padé-{w.design_pade_order} design model with "
-                f"{w.actuator_bandwidth_hz:g} Hz first-order actuators ({cont.n_states} "
-                f"states, q = {w.ltr_q:g})")
-        disc = None
-        if dt is not None:
-            kd = kalman_design_model(plant, w.ltr_q * w.ltr_q_discrete_factor, w.bending_noise)
-            disc = discrete_lqg_current(kd, Q, R, V, dt, "lqg_ltr_discrete")
-            desc += f"; current-estimator LQG/LTR at dt = {dt:g} s ({disc.n_states} states)"
+        plant = actuator_design_model(design_plant(sys, int(weights.design_pade_order)),
+                                      len(sys.states), weights.actuator_bandwidth_hz)
+        return robust_on(plant, params, weights, dt)
+
+
+def robust_on(plant: Plant, params: Parameters, weights: RobustWeights,
+              dt: float | None = DEFAULT_DT) -> RobustDesign:
+    """The LQG/LTR controllers of ``weights`` on a design model that already holds the
+    actuators (:func:`actuator_design_model`)."""
+    w = weights
+    Q, R, V = robust_weight_matrices(w, plant, params)
+    lqg = design_lqg(kalman_design_model(plant, w.ltr_q, w.bending_noise), Q, R, V)
+    cont = continuous_controller(lqg, "lqg_ltr")
+    act = ("ideal actuators" if is_ideal(w.actuator_bandwidth_hz)
+           else f"{w.actuator_bandwidth_hz:g} Hz first-order actuators")
+    desc = (f"LQG/LTR on the Padé-{w.design_pade_order} design model with {act} "
+            f"({cont.n_states} states, q = {w.ltr_q:g})")
+    disc = None
+    if dt is not None:
+        kd = kalman_design_model(plant, w.ltr_q * w.ltr_q_discrete_factor, w.bending_noise)
+        disc = discrete_lqg_current(kd, Q, R, V, dt, "lqg_ltr_discrete")
+        desc += f"; current-estimator LQG/LTR at dt = {dt:g} s ({disc.n_states} states)"
     return RobustDesign(cont, disc, plant, lqg, w, desc)

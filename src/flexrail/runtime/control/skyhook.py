@@ -66,6 +66,7 @@ import scipy.optimize
 
 from flexrail.errors import DesignError, ModelError, ParameterError
 from flexrail.params import Parameters
+from flexrail.runtime.plant.actuator import with_actuator_lag
 from flexrail.runtime.plant.exact import LinearController, Vehicle, exact_rms
 from flexrail.runtime.model import GeneratedModel, VehicleSystems, load_model, systems
 from flexrail.runtime.control.tune import Progress, margins_of
@@ -314,17 +315,19 @@ class _Problem:
     vehicle: Vehicle
     noise: dict[str, float]
     passive: dict[str, float]
+    bandwidth_hz: float = float("inf")     # the judge's actuators (DESIGN.md)
 
     @classmethod
     def of(cls, params: Parameters, model: GeneratedModel | None) -> "_Problem":
         sys = systems(model or load_model(), params)
         passive = exact_rms(sys.exact_vehicle(), sys.track).rms
-        return cls(sys, skyhook_vehicle(sys), skyhook_noise(params), passive)
+        return cls(sys, skyhook_vehicle(sys), skyhook_noise(params), passive,
+                   params.actuator_bandwidth_hz)
 
     def result(self, gains: SkyhookGains, estimate_error: bool = True) -> SkyhookResult:
         ctrl = skyhook_controller(self.sys, gains)
-        ex = exact_rms(self.vehicle, self.sys.track, ctrl, self.noise,
-                       estimate_error=estimate_error)
+        ex = exact_rms(self.vehicle, self.sys.track, with_actuator_lag(ctrl, self.bandwidth_hz),
+                       self.noise, estimate_error=estimate_error)
         m, imp = margins_of(self.passive, ex.rms)
         return SkyhookResult(gains, ctrl, self.passive, ex.rms, imp, m, ex.max_error)
 

@@ -29,6 +29,8 @@ from flexrail.errors import DesignError
 from flexrail.params import LQGSettings, Parameters
 from flexrail.runtime.control.design import design_plant, exogenous_lqr, lqg_controller, lqg_weights
 from flexrail.runtime.plant.exact import exact_rms, improvement
+from flexrail.runtime.control.robust import actuator_design_model, kalman_design_model
+from flexrail.runtime.plant.actuator import with_actuator_lag
 from flexrail.runtime.control.lqg import kalman_gain
 from flexrail.runtime.plant.system import Plant
 from flexrail.runtime.model import GeneratedModel, VehicleSystems, load_model, systems
@@ -108,13 +110,26 @@ class Problem:
     passive: dict[str, float]
     kalman: np.ndarray       # the Kalman gain: it depends on the noises only, not on Q, R
 
+    @property
+    def n_regulated(self) -> int:
+        """States the regulator moves: the vehicle's, and the actuators' on the LQG/LTR
+        route (the track states after them are exogenous)."""
+        forces = sum(s.startswith("force_") for s in self.design_model.states)
+        return len(self.sys.states) + forces
+
     @classmethod
     def of(cls, params: Parameters, model: GeneratedModel | None = None) -> "Problem":
         sys = systems(model or load_model(), params)
         passive = exact_rms(sys.exact_vehicle(), sys.track).rms
         plant = design_plant(sys, params.lqg.design_pade_order)
+        kalman_plant = plant
+        if params.lqg.ltr_q > 0.0:       # the LQG/LTR route (flexrail.runtime.control.robust)
+            plant = actuator_design_model(plant, len(sys.states), params.actuator_bandwidth_hz)
+            kalman_plant = kalman_design_model(plant, params.lqg.ltr_q,
+                                               params.lqg.bending_noise)
         _, _, V = lqg_weights(params, plant)
-        L, _ = kalman_gain(plant.A, plant.Bw, plant.C1, plant.W, np.diag(V))
+        L, _ = kalman_gain(kalman_plant.A, kalman_plant.Bw, kalman_plant.C1, kalman_plant.W,
+                           np.diag(V))
         return cls(params, sys, plant, passive, L)
 
 
@@ -124,10 +139,11 @@ def evaluate(problem: Problem, weights: LQGSettings) -> Evaluation:
     p = replace(problem.params, lqg=weights)
     Q, R, V = lqg_weights(p, plant)
     try:
-        K = exogenous_lqr(plant, Q, R, len(problem.sys.states))
-        active = exact_rms(problem.sys.exact_vehicle(), problem.sys.track,
-                           lqg_controller(plant, K, problem.kalman), weights.sensor_noise,
-                           estimate_error=False).rms
+        K = exogenous_lqr(plant, Q, R, problem.n_regulated)
+        ctrl = with_actuator_lag(lqg_controller(plant, K, problem.kalman),
+                                 problem.params.actuator_bandwidth_hz)
+        active = exact_rms(problem.sys.exact_vehicle(), problem.sys.track, ctrl,
+                           weights.sensor_noise, estimate_error=False).rms
     except DesignError:
         return Evaluation(weights, {"design": -math.inf}, {}, {}, {})
     m, imp = margins_of(problem.passive, active)

@@ -246,7 +246,21 @@ class _Augmented:
         return var
 
 
+def _balanced(loop: ContinuousLoop) -> ContinuousLoop:
+    """The loop in LAPACK's balanced coordinates (a power-of-two diagonal similarity, so
+    exact): its outputs and their variances are the same, and the Lyapunov and Sylvester
+    solves lose far fewer digits on a loop whose states span many decades (a 20 Hz
+    actuator and an estimator with poles near 10 kHz)."""
+    from dataclasses import replace
+    _, (d, _) = scipy.linalg.matrix_balance(loop.A, permute=False, separate=True)
+    d = np.asarray(d, dtype=float)
+    return replace(loop, A=loop.A / d[:, None] * d[None, :], B_rate=loop.B_rate / d[:, None],
+                   B_disp=loop.B_disp / d[:, None], B_noise=loop.B_noise / d[:, None],
+                   C=loop.C * d[None, :])
+
+
 def _lyapunov_rms(loop, track, V, estimate_error: bool):
+    loop = _balanced(loop)
     aug = _Augmented(loop, track)
     Pff, Pkf, Pkl = aug.solve(aug.Qff)
     pairs = aug.pairs()

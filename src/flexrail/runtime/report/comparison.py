@@ -27,6 +27,7 @@ from flexrail.params import PERFORMANCE_OUTPUTS, Parameters
 from flexrail.runtime.report import comfort
 from flexrail.runtime.plant.exact import (ContinuousLoop, LinearController, close_loop, exact_psd,
                                           exact_rms, improvement, loop_wheel_responses)
+from flexrail.runtime.plant.actuator import judged_rms, with_actuator_lag
 from flexrail.runtime.model import GeneratedModel, VehicleSystems, load_model, systems
 from flexrail.runtime.plant.simulate import (SimulationResult, maxabs, simulate_wheels,
                                              simulation_rms, stationary_rms, welch_psd)
@@ -140,18 +141,27 @@ def _robustness_document(c) -> dict | None:
 
 
 def _robustness(params, sys, design, sky, V) -> list:
-    """Each controller of the run, and the LQG/LTR design that carries the actuator in its
-    design model, behind the parameter set's actuators (:mod:`.robustness`)."""
-    from flexrail.runtime.control.robust import design_robust
+    """The shipped controller and the paper's LQG designed for ideal actuators
+    (``presets/lqg_ideal_actuator.toml``), behind the parameter set's actuators
+    (:mod:`.robustness`)."""
+    from flexrail.params import load_parameters, preset_path
+    from flexrail.runtime.control.design import design_controller
     from flexrail.runtime.report.robustness import robustness_rows
-    controllers = {"LQG (shipped)": design.continuous}
+    name = "LQG/LTR (shipped)" if params.lqg.ltr_q > 0 else "LQG (shipped)"
+    controllers = {name: design.continuous}
     if design.discrete is not None:
-        controllers["LQG 1 ms"] = design.discrete
+        controllers[f"{name.split()[0]} 1 ms"] = design.discrete
     try:
-        robust = design_robust(params, sys)
-        controllers["LQG/LTR, 20 Hz"] = robust.continuous
-        if robust.discrete is not None:
-            controllers["LQG/LTR 1 ms"] = robust.discrete
+        nominal = load_parameters(preset_path("lqg_ideal_actuator"))
+        nominal = replace(nominal, vehicle=params.vehicle, V=params.V,
+                          spectrum=params.spectrum, lqg=replace(
+                              nominal.lqg, sensors=params.lqg.sensors,
+                              sensor_noise=params.lqg.sensor_noise))
+        ideal = design_controller(nominal, sys, design.discrete.dt if design.discrete
+                                  is not None else None)
+        controllers["LQG, ideal-act. design"] = ideal.continuous
+        if ideal.discrete is not None:
+            controllers["LQG ideal-act. 1 ms"] = ideal.discrete
     except FlexrailError:          # another structure (more modes, other sensors)
         pass
     # (the skyhook reads other sensors, az_center among them: not in this table yet)
@@ -189,6 +199,7 @@ def _compare(params, model, settings, progress) -> Comparison:
     accuracy = design_accuracy(params, design)
     step("design", t0)
     veh, trk = sys.exact_vehicle(), sys.track
+    bw = params.actuator_bandwidth_hz      # the judge's actuators (DESIGN.md)
     V = design.sensor_noise
     controllers: dict[str, LinearController | None] = {"passive": None,
                                                        "active": design.continuous}
@@ -199,7 +210,7 @@ def _compare(params, model, settings, progress) -> Comparison:
     rms, err = {}, {}
     for case, ctrl in controllers.items():
         try:
-            res = exact_rms(veh, trk, ctrl, None if ctrl is None else V)
+            res = judged_rms(veh, trk, ctrl, None if ctrl is None else V, bw)
         except ImportError:
             notes.append(f"{case}: the sampled-data evaluator is not installed")
             continue
@@ -222,11 +233,12 @@ def _compare(params, model, settings, progress) -> Comparison:
     t0 = time.perf_counter()
     pade_plant = design_plant(sys, params.pade_order)
     pade2 = {"passive": pade_loop_rms(pade_plant, None, V),
-             "active": pade_loop_rms(pade_plant, design.continuous, V)}
+             "active": pade_loop_rms(pade_plant, with_actuator_lag(design.continuous, bw), V)}
     step("pade", t0)
 
-    loops: dict[str, ContinuousLoop] = {"passive": close_loop(veh, None),
-                                        "active": close_loop(veh, design.continuous)}
+    loops: dict[str, ContinuousLoop] = {
+        "passive": close_loop(veh, None),
+        "active": close_loop(veh, with_actuator_lag(design.continuous, bw))}
     noise_of = {"passive": None, "active": V}
     t0 = time.perf_counter()
     say(f"simulating {settings.duration:g} s at {1 / settings.dt:g} Hz with exactly "
@@ -292,7 +304,8 @@ def speed_table(params: Parameters, model: GeneratedModel, design, speeds,
         sys = systems(model, p)
         veh, trk = sys.exact_vehicle(), sys.track
         passive = exact_rms(veh, trk).rms
-        fixed = exact_rms(veh, trk, design.continuous, design.sensor_noise).rms
+        fixed = judged_rms(veh, trk, design.continuous, design.sensor_noise,
+                           params.actuator_bandwidth_hz).rms
         say(f"retuning at {v:g} km/h")
         ev = tune(p, model, maxiter=150, grid=False)
         m_fixed, imp_fixed = margins_of(passive, fixed)
