@@ -259,9 +259,6 @@ def test_emitter_rejects_bad_contexts():
     ctx["matrices"]["Bd"].pop()
     bad.append((ctx, "Bd"))
     ctx = copy.deepcopy(good)
-    ctx["matrices"]["Dd"][0][0] = 1.0
-    bad.append((ctx, "Dd"))
-    ctx = copy.deepcopy(good)
     ctx["design_hash"] = "*/ #include <stdlib.h>"
     bad.append((ctx, "design_hash"))
     ctx = copy.deepcopy(good)
@@ -421,6 +418,36 @@ def test_c_and_python_controllers_give_the_same_u_over_1e4_steps(ccontroller):
     for y in Y:
         _, x_py = dl.step(x_py, y)
     assert np.abs(x_c - x_py).max() <= 1e-12 * np.abs(x_py).max()
+
+
+def test_a_current_estimator_controller_steps_in_c_as_in_python(workdir):
+    """Dd != 0 (the LQG/LTR 1 ms controller, u[k] = Cd xhat + Dd y[k]): the C step reads the
+    sample just taken, as DiscreteLQG.step does, over 1e4 steps."""
+    if not GCC:
+        pytest.skip("no gcc")
+    from flexrail import __version__
+    from flexrail.emit import c_controller
+    from flexrail.params import load_parameters, preset_path
+    from flexrail.runtime.control.design import design_default
+    from flexrail.runtime.control.export import controller_context, export_design
+    from flexrail.runtime.model import load_model, systems
+    params, model = load_parameters(preset_path("ltr_20hz")), load_model()
+    dl = export_design(design_default(params, systems(model, params)), model.content_hash)
+    assert np.any(dl.Dd)
+    files = c_controller.render(controller_context(dl, model.content_hash, __version__),
+                                "flexrail")
+    build = write_sources({rel.split("/", 1)[1]: t for rel, t in files.items()},
+                          workdir / "ltr")
+    run([GCC, *STRICT, "-O2", "-fPIC", "-shared", "-o", "libflexrail_lqg.so",
+         "flexrail_lqg.c"], build)
+    c = CController(build / "libflexrail_lqg.so", dl)
+    rng = np.random.default_rng(7)
+    Y = rng.normal(size=(10_000, len(dl.sensors))) * np.array([0.45, 0.45, 2.3e-3, 2.3e-3])
+    U_c, _ = c.run(Y)
+    U_py = dl.run(Y)
+    assert np.abs(U_c - U_py).max() <= 1e-12 * np.abs(U_py).max()
+    # the feedthrough matters: without Dd y the forces differ
+    assert np.abs(U_py - (U_py - Y @ dl.Dd.T)).max() > 1e-3 * np.abs(U_py).max()
 
 
 DRIVER = r"""

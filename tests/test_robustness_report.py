@@ -39,9 +39,10 @@ def _loop_poles_by_python_control(s, ctrl, bandwidth_hz: float) -> np.ndarray:
     return np.linalg.eigvals(loop.A)
 
 
-def test_the_defaults_are_a_20_hz_actuator_and_inf_is_the_papers_ideal_one():
-    assert load_parameters().actuator_bandwidth_hz == 20.0
-    assert load_parameters(None, ["actuator_bandwidth_hz=inf"]).actuator_bandwidth_hz == math.inf
+def test_the_actuator_bandwidth_is_a_parameter_and_inf_is_the_papers_ideal_one():
+    # the built-in preset keeps the paper's LQG and its ideal actuators; ltr_20hz has 20 Hz
+    assert load_parameters().actuator_bandwidth_hz == math.inf
+    assert load_parameters(None, ["actuator_bandwidth_hz=12.5"]).actuator_bandwidth_hz == 12.5
 
 
 def test_rows_say_what_python_control_says_of_each_loop(case):
@@ -81,3 +82,34 @@ def test_run_prints_the_table_and_writes_it_to_its_json(tmp_path, capsys):
     assert ltr["meets_targets"] is True and ltr["disk_margins"]["disk_margin.u1"] >= 1.0
     assert ltr["disk_margins"]["disk_margin.simultaneous"] >= 0.8
     assert doc["controllers"]["LQG (shipped)"]["improvement_percent"] is None
+
+
+def test_the_closed_form_agrees_with_quadrature_on_the_ltr_loop_behind_its_actuators(case):
+    """The LQG/LTR loop (a 20 Hz lag, estimator poles near 8 kHz) spans many decades: posed
+    in balanced coordinates the closed form agrees with the frequency-domain quadrature to
+    1e-9 (unbalanced it was 3e-3 off, and said so)."""
+    from flexrail.runtime.plant.actuator import with_actuator_lag
+    from flexrail.runtime.plant.exact import exact_rms
+    p, s, design, robust = case
+    ctrl = with_actuator_lag(robust.continuous, 20.0)
+    a = exact_rms(s.exact_vehicle(), s.track, ctrl, design.sensor_noise)
+    b = exact_rms(s.exact_vehicle(), s.track, ctrl, design.sensor_noise, method="quadrature",
+                  rtol=1e-10)
+    for k in a.rms:
+        assert a.rms[k] == pytest.approx(b.rms[k], rel=1e-9), k
+        assert a.error[k] < 1e-9
+
+
+def test_the_ltr_preset_is_judged_behind_its_actuators_and_meets_the_targets(tmp_path):
+    from flexrail.params import preset_path
+    from flexrail.runtime.report.comparison import Settings, compare
+    p = load_parameters(preset_path("ltr_20hz"))
+    assert p.actuator_bandwidth_hz == 20.0 and p.lqg.ltr_q > 0
+    c = compare(p, settings=Settings(duration=20.0))
+    imp = c.improvement("active")
+    assert imp["az_center"] >= 60 and imp["pitch_acc"] >= 50
+    assert imp["travel_front"] >= -10 and imp["travel_rear"] >= -10
+    assert c.rms["active"]["u1"] <= 7892 and c.rms["active"]["u2"] <= 19060
+    # the 1 ms current-estimator controller within 1 point of the continuous one
+    assert abs(c.improvement("discrete")["az_center"] - imp["az_center"]) <= 1.0
+    assert abs(c.improvement("discrete")["pitch_acc"] - imp["pitch_acc"]) <= 1.0

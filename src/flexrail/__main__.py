@@ -1,7 +1,23 @@
 """``python -m flexrail``: the same as the ``flexrail`` command."""
 
+import signal
 import sys
 
-from flexrail.cli import main
+
+def _stopped_early(signum, frame):
+    # a signal before the command line has installed its own handlers (the imports):
+    # the same one line and status as later (cli.main)
+    stop = {signal.SIGINT: (130, "interrupted"), signal.SIGTERM: (143, "terminated")}
+    code, word = stop.get(signum, (130, "interrupted"))
+    for s in stop:
+        signal.signal(s, signal.SIG_IGN)
+    print(f"flexrail: {word}", file=sys.stderr, flush=True)
+    raise SystemExit(code)
+
+
+for _sig in (signal.SIGINT, signal.SIGTERM):
+    signal.signal(_sig, _stopped_early)
+
+from flexrail.cli import main  # noqa: E402
 
 sys.exit(main())

@@ -127,17 +127,16 @@ def c_controller(ctx: Mapping) -> dict[str, Any]:
     weights = [{"label": labels.get(k, k), "lines": _wrapped_items(
         [f"{w['name']} {float(w['value']):g}" for w in ws])}
         for k, ws in sorted(ctx["weights"].items(), key=lambda kv: "QRV".find(kv[0]))]
-    if any(v != 0.0 for row in mats["Dd"] for v in row):
-        raise FlexrailError("controller Dd is not zero: the generated <prefix>_lqg_step "
-                            "computes u[k] from the state alone (zero-order hold)")
+    feedthrough = any(v != 0.0 for row in mats["Dd"] for v in row)
     # a multiply and an add per coefficient, as the loops of <prefix>_lqg_step do them
-    flops = 2 * (nu * nx + nx * nx + nx * ny)
+    flops = 2 * (nu * nx + nx * nx + nx * ny + (nu * ny if feedthrough else 0))
     return {
         "version": ctx["version"], "content_hash": ctx["content_hash"],
         "design_hash": ctx["design_hash"], "dt": _literal(dt, "dt"),
         "dt_text": f"{dt:g} s", "method": _wrapped(ctx["method"], 80),
         "digits": int(ctx["digits"]),
         "dims": {"NY": ny, "NU": nu, "NXHAT": nx},
+        "feedthrough": feedthrough,
         "sensor_names": _names(ctx["sensors"], "sensors", ny),
         "actuator_names": _names(ctx["actuators"], "actuators", nu),
         "state_names": _names(ctx["states"], "states", nx),

@@ -233,9 +233,10 @@ class SampledDataLoop:
     """Plant (ZOH at the controller's dt) and discrete controller, closed: state [x; xhat].
 
     ``x[k+1] = Phi x + Gu u + Gw gamma``, ``y[k] = C1 x + D1 u + theta``,
-    ``u[k] = Cd xhat``, ``xhat[k+1] = Ad xhat + Bd y``; the noises are held over a step
-    with covariances W / dt and V / dt.  Outputs [z; u] at the sample instants
-    (``z[k] = C2 x[k] + D u[k]``, with the force that acts from t_k on).
+    ``u[k] = Cd xhat + Dd y``, ``xhat[k+1] = Ad xhat + Bd y``; the noises are held over a
+    step with covariances W / dt and V / dt.  Outputs [z; u] at the sample instants
+    (``z[k] = C2 x[k] + D u[k]``, with the force that acts from t_k on); with Dd ≠ 0 the
+    sensor noise reaches them directly (``D_noise``).
     """
 
     A: np.ndarray
@@ -244,6 +245,7 @@ class SampledDataLoop:
     noise_covariance: np.ndarray
     outputs: tuple[str, ...]
     dt: float
+    D_noise: np.ndarray | None = None      # outputs from [gamma; theta] at the same instant
 
     @property
     def spectral_radius(self) -> float:
@@ -264,6 +266,8 @@ class SampledDataLoop:
         P = scipy.linalg.solve_discrete_lyapunov(self.A, self.B @ self.noise_covariance
                                                  @ self.B.T)
         Y = self.C @ (0.5 * (P + P.T)) @ self.C.T
+        if self.D_noise is not None:
+            Y = Y + self.D_noise @ self.noise_covariance @ self.D_noise.T
         return {n: float(np.sqrt(max(v, 0.0))) for n, v in zip(self.outputs, np.diag(Y))}
 
 
@@ -271,24 +275,33 @@ def sampled_data_loop(plant: Plant, dlqg: DiscreteLQG, V=None) -> SampledDataLoo
     """The closed loop of ``plant`` and ``dlqg`` sampled at ``dlqg.dt`` (see the class).
 
     ``V`` is the sensor noise intensity (default: the design's, ``dlqg.weights['V']``).
-    Only Dd = 0 is supported (the zero-order-hold controller).
+    With Dd ≠ 0 (a current-estimator controller) y[k] and u[k] are solved together,
+    :math:`u = (I - D_dD_1)^{-1}(C_d\hat x + D_dC_1x + D_d\theta)`.
     """
     if tuple(plant.measurements) != dlqg.sensors or tuple(plant.control_inputs) != \
             dlqg.actuators:
         raise ParameterError("controller", dlqg.design_hash,
                              f"sensors {list(dlqg.sensors)} and actuators "
                              f"{list(dlqg.actuators)} must match the plant's")
-    if np.any(dlqg.Dd):
-        raise DesignError("sampled_data_loop needs Dd = 0 (zero-order-hold controller)")
     dt = dlqg.dt
     n, q, r = plant.A.shape[0], plant.Bw.shape[1], plant.C1.shape[0]
     m, nc = plant.Bu.shape[1], dlqg.n_states
     Phi, G = zoh_discretise(plant.A, np.hstack([plant.Bw, plant.Bu]), dt)
     Gw, Gu = G[:, :q], G[:, q:]
-    Ad, Bd, Cd = dlqg.Ad, dlqg.Bd, dlqg.Cd
-    A = np.block([[Phi, Gu @ Cd], [Bd @ plant.C1, Ad + Bd @ plant.D1 @ Cd]])
-    B = np.block([[Gw, np.zeros((n, r))], [np.zeros((nc, q)), Bd]])
-    C = np.block([[plant.C2, plant.D @ Cd], [np.zeros((m, n)), Cd]])
+    Ad, Bd, Cd, Dd = dlqg.Ad, dlqg.Bd, dlqg.Cd, dlqg.Dd
+    try:
+        M = np.linalg.inv(np.eye(m) - Dd @ plant.D1)
+    except np.linalg.LinAlgError:
+        raise DesignError("the controller's Dd and the sensors' D1 form an algebraic loop "
+                          "without a solution (I - Dd D1 is singular)") from None
+    # u = Ux x + Uc xhat + Ut theta;  y = C1 x + D1 u + theta
+    Ux, Uc, Ut = M @ Dd @ plant.C1, M @ Cd, M @ Dd
+    Yx, Yc, Yt = plant.C1 + plant.D1 @ Ux, plant.D1 @ Uc, np.eye(r) + plant.D1 @ Ut
+    A = np.block([[Phi + Gu @ Ux, Gu @ Uc], [Bd @ Yx, Ad + Bd @ Yc]])
+    B = np.block([[Gw, Gu @ Ut], [np.zeros((nc, q)), Bd @ Yt]])
+    C = np.block([[plant.C2 + plant.D @ Ux, plant.D @ Uc], [Ux, Uc]])
+    D_noise = np.block([[np.zeros((len(plant.performance), q)), plant.D @ Ut],
+                        [np.zeros((m, q)), Ut]]) if np.any(Dd) else None
     if V is None:
         V = [dlqg.weights["V"][s] for s in dlqg.sensors]
     V = np.asarray(V, dtype=float)
@@ -298,4 +311,5 @@ def sampled_data_loop(plant: Plant, dlqg: DiscreteLQG, V=None) -> SampledDataLoo
         raise ParameterError("V", f"array of shape {V.shape}",
                              f"a finite intensity per sensor, ({r},) or ({r}, {r})")
     cov = scipy.linalg.block_diag(np.asarray(plant.W, dtype=float), V) / dt
-    return SampledDataLoop(A, B, C, cov, tuple(plant.performance + plant.control_inputs), dt)
+    return SampledDataLoop(A, B, C, cov, tuple(plant.performance + plant.control_inputs), dt,
+                           D_noise)

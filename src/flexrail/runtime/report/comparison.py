@@ -136,36 +136,43 @@ def _skyhook(params, model):
 
 def _robustness_document(c) -> dict | None:
     from flexrail.runtime.report.robustness import robustness_document
-    return robustness_document(c.robustness, c.params.actuator_bandwidth_hz) \
+    bw = c.params.actuator_bandwidth_hz
+    return robustness_document(c.robustness, bw if math.isfinite(bw) else REAL_ACTUATOR_HZ) \
         if c.robustness else None
 
 
+REAL_ACTUATOR_HZ = 20.0    # the robustness table's actuators when the judge's are ideal
+
+
 def _robustness(params, sys, design, sky, V) -> list:
-    """The shipped controller and the paper's LQG designed for ideal actuators
-    (``presets/lqg_ideal_actuator.toml``), behind the parameter set's actuators
-    (:mod:`.robustness`)."""
+    """The shipped controller and the other design route behind real actuators (the
+    parameter set's, or 20 Hz where it has ideal ones): the LQG/LTR of
+    ``presets/ltr_20hz.toml`` beside the paper's LQG, or the paper's LQG of the built-in
+    preset beside an LQG/LTR (:mod:`.robustness`)."""
     from flexrail.params import load_parameters, preset_path
     from flexrail.runtime.control.design import design_controller
     from flexrail.runtime.report.robustness import robustness_rows
-    name = "LQG/LTR (shipped)" if params.lqg.ltr_q > 0 else "LQG (shipped)"
+    ltr = params.lqg.ltr_q > 0
+    name = "LQG/LTR (shipped)" if ltr else "LQG (shipped)"
     controllers = {name: design.continuous}
     if design.discrete is not None:
         controllers[f"{name.split()[0]} 1 ms"] = design.discrete
     try:
-        nominal = load_parameters(preset_path("lqg_ideal_actuator"))
-        nominal = replace(nominal, vehicle=params.vehicle, V=params.V,
-                          spectrum=params.spectrum, lqg=replace(
-                              nominal.lqg, sensors=params.lqg.sensors,
-                              sensor_noise=params.lqg.sensor_noise))
-        ideal = design_controller(nominal, sys, design.discrete.dt if design.discrete
-                                  is not None else None)
-        controllers["LQG, ideal-act. design"] = ideal.continuous
-        if ideal.discrete is not None:
-            controllers["LQG ideal-act. 1 ms"] = ideal.discrete
+        other = load_parameters(None if ltr else preset_path("ltr_20hz"))
+        other = replace(other, vehicle=params.vehicle, V=params.V, spectrum=params.spectrum,
+                        lqg=replace(other.lqg, sensors=params.lqg.sensors,
+                                    sensor_noise=params.lqg.sensor_noise))
+        alt = design_controller(other, sys, design.discrete.dt if design.discrete
+                                is not None else None)
+        label, short = ("LQG (paper's route)", "LQG") if ltr else ("LQG/LTR, 20 Hz", "LQG/LTR")
+        controllers[label] = alt.continuous
+        if alt.discrete is not None:
+            controllers[f"{short} 1 ms"] = alt.discrete
     except FlexrailError:          # another structure (more modes, other sensors)
         pass
     # (the skyhook reads other sensors, az_center among them: not in this table yet)
-    return robustness_rows(sys, params.actuator_bandwidth_hz, controllers, V)
+    bw = params.actuator_bandwidth_hz
+    return robustness_rows(sys, bw if math.isfinite(bw) else REAL_ACTUATOR_HZ, controllers, V)
 
 
 def compare(params: Parameters, model: GeneratedModel | None = None,
@@ -225,7 +232,7 @@ def _compare(params, model, settings, progress) -> Comparison:
     step("exact_rms", t0)
 
     t0 = time.perf_counter()
-    say(f"robustness behind {params.actuator_bandwidth_hz:g} Hz actuators: disk margins, "
+    say("robustness behind real actuators: disk margins, "
         f"actuator bandwidth range, the LQG/LTR design")
     robustness = _robustness(params, sys, design, sky, V)
     step("robustness", t0)

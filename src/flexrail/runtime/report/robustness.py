@@ -85,7 +85,7 @@ def format_robustness(rows: list[RobustnessRow], bandwidth_hz: float) -> str:
                 else f"first-order actuators of {bandwidth_hz:g} Hz")
     lines = [f"Robustness on the EXACT-DELAY plant with {actuator} (disk margins at the "
              f"actuator commands, symmetric; alpha 1.0 guarantees +-9.5 dB and +-53 deg)",
-             f"{'controller':<20}{'states':>7}{'az_center':>11}{'pitch_acc':>11}"
+             f"{'controller':<22}{'states':>5}{'az_center':>11}{'pitch_acc':>11}"
              f"{'travel f/r':>16}{'u1/u2 RMS N':>15}{'targets':>9}"
              f"{'disk u1':>9}{'u2':>7}{'both':>7}  stable for actuators of"]
     for r in rows:
@@ -96,7 +96,7 @@ def format_robustness(rows: list[RobustnessRow], bandwidth_hz: float) -> str:
         dm = r.margins
         cells = [f"{dm.loop_at_a_time[0]:.2f}", f"{dm.loop_at_a_time[-1]:.2f}",
                  f"{dm.simultaneous:.2f}"] if dm.stable else ["-", "-", "-"]
-        lines.append(f"{r.label:<20}{r.states:>7}{_pct(r, 'az_center'):>11}"
+        lines.append(f"{r.label:<22}{r.states:>5}{_pct(r, 'az_center'):>11}"
                      f"{_pct(r, 'pitch_acc'):>11}{travel:>16}{force:>15}{meets:>9}"
                      f"{cells[0]:>9}{cells[1]:>7}{cells[2]:>7}  {_range(r.bandwidth)}"
                      + ("" if r.controller_stable else "; the controller alone is UNSTABLE"))

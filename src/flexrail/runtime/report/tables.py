@@ -3,6 +3,8 @@ figures beside ours, then the same controller on the Padé design model, labelle
 
 from __future__ import annotations
 
+import math
+
 from flexrail.params import PERFORMANCE_OUTPUTS, SIGNALS
 from flexrail.runtime.report.comparison import PAPER_TABLE_III, PAPER_TABLE_IV, Comparison
 from flexrail.runtime.plant.exact import improvement
@@ -83,7 +85,10 @@ def format_tables(c: Comparison) -> str:
                          f"{'met' if r.retuned_meets else 'MISSED':>9}")
     if c.robustness:
         from flexrail.runtime.report.robustness import format_robustness
-        lines += ["", format_robustness(c.robustness, p.actuator_bandwidth_hz)]
+        from flexrail.runtime.report.comparison import REAL_ACTUATOR_HZ
+        bw = p.actuator_bandwidth_hz
+        lines += ["", format_robustness(c.robustness, bw if math.isfinite(bw)
+                                        else REAL_ACTUATOR_HZ)]
     for note in c.notes:
         lines.append(f"note: {note}")
     return "\n".join(lines)
