@@ -64,7 +64,9 @@ def characteristic_equation() -> sp.Expr:
     determinant is expanded and reduced with sinh² = cosh² - 1 and sin² = 1 - cos²; the
     code checks that what remains is -2 (cosh λ cos λ - 1).
     """
-    det = sp.expand(boundary_condition_matrix().det())
+    # cofactor expansion: the 4x4 of cosh, sinh, cos, sin needs no zero test (Bareiss's
+    # pivoting calls simplify), and the expanded determinant is the same polynomial
+    det = sp.expand(boundary_condition_matrix().det(method="laplace"))
     det = sp.expand(det.subs({sp.sinh(lam) ** 2: sp.cosh(lam) ** 2 - 1,
                               sp.sin(lam) ** 2: 1 - sp.cos(lam) ** 2}))
     expr = sp.expand(det / -2)
@@ -74,15 +76,30 @@ def characteristic_equation() -> sp.Expr:
     return expected
 
 
+def _is_zero(expr: sp.Expr) -> bool:
+    """Zero test for a rational function of cosh λ, sinh λ, cos λ, sin λ: True when its
+    numerator expands to the zero polynomial in them (then it is zero).
+
+    A decided answer keeps the row reduction from calling ``simplify`` on each pivot
+    candidate (most of a second, and the import of sympy.physics).  False could miss an
+    identity such as cosh² - sinh² = 1, so the null vector it leaves is checked against
+    the boundary conditions.
+    """
+    return sp.expand(sp.fraction(sp.together(expr))[0]) == 0
+
+
 @lru_cache(maxsize=None)
 def mode_shape_symbolic() -> sp.Expr:
     """Mode shape (3) from the null space of the first three boundary conditions, a1 = 1.
 
     The fourth condition holds exactly when λ solves :func:`characteristic_equation`.
     """
-    null = boundary_condition_matrix()[:3, :].nullspace()
+    bc = boundary_condition_matrix()[:3, :]
+    null = bc.nullspace(iszerofunc=_is_zero)
     if len(null) != 1:
         raise DerivationError("boundary conditions do not leave a one-dimensional null space")
+    if not all(_is_zero(r) for r in bc * null[0]):
+        raise DerivationError("the null-space vector does not satisfy the boundary conditions")
     vec = [sp.together(c / null[0][0]) for c in null[0]]
     return sp.expand(sum(c * f for c, f in zip(vec, (
         sp.cosh(lam * xi), sp.sinh(lam * xi), sp.cos(lam * xi), sp.sin(lam * xi)))))

@@ -78,6 +78,14 @@ def _modal_expansion() -> Equation:
         zb + (x - L / 2) * thb + sp.Sum(Ym * qm, (sp.Symbol("m"), 1, sp.Symbol("N")))),))
 
 
+def _vanishes(expr: sp.Expr) -> bool:
+    """True when ``expr``, written in exponentials, is a fraction whose numerator expands
+    to zero: then it is zero for every λ and ξ.  (``simplify`` proves the same, ten times
+    slower.)"""
+    numerator, _ = sp.fraction(sp.together(expr.rewrite(sp.exp)))
+    return sp.expand(numerator) == 0
+
+
 def _beam(vm) -> Equation:
     """(3): the boundary conditions, their determinant and the mode shape they leave.
 
@@ -92,12 +100,12 @@ def _beam(vm) -> Equation:
     textbook = sp.cosh(lam * xi) + sp.cos(lam * xi) - sig * (sp.sinh(lam * xi)
                                                             + sp.sin(lam * xi))
     derived = beam.mode_shape_symbolic()
-    if sp.simplify((derived - textbook.subs(sig, sigma_of_lam)).rewrite(sp.exp)) != 0:
+    if not _vanishes(derived - textbook.subs(sig, sigma_of_lam)):
         raise DerivationError("the mode shape of the boundary conditions is not the "
                               "textbook free-free shape")
     stable = ((1 - sig) / 2 * sp.exp(lam * xi) + (1 + sig) / 2 * sp.exp(-lam * xi)
               + sp.cos(lam * xi) - sig * sp.sin(lam * xi))
-    if sp.simplify((stable - textbook).rewrite(sp.exp)) != 0:
+    if not _vanishes(stable - textbook):
         raise DerivationError("the evaluated form of the mode shape differs from (3)")
     rows = [matrix(beam.boundary_condition_matrix(), r"\mathrm{BC}"),
             equation(beam.characteristic_equation(), 0),

@@ -62,7 +62,9 @@ def shaping_filter() -> ShapingFilter:
     St_s = sp.together(temporal_psd().subs(omega**2, -s**2).subs(omega, sp.sqrt(-s**2)))
     num, den = sp.fraction(St_s)
     roots = sp.roots(sp.Poly(den, s))
-    stable = sorted((r for r in roots if sp.ask(sp.Q.negative(r))), key=sp.default_sort_key)
+    # the old assumptions (Symbol(positive=True)) decide the sign of ±V·Ω without the
+    # SAT-based ``ask`` (its import alone costs a twentieth of a second)
+    stable = sorted((r for r in roots if r.is_negative), key=sp.default_sort_key)
     if len(stable) != 2:
         raise DerivationError(f"expected two stable roots, found {stable}")
     stable_poly = sp.expand(sp.prod([s - r for r in stable]))
