@@ -11,6 +11,7 @@ the one :mod:`flexrail.derive.vehicle` and :mod:`flexrail.derive.track` derived,
 from __future__ import annotations
 
 from dataclasses import replace
+from functools import lru_cache
 from typing import Mapping
 
 import sympy as sp
@@ -160,8 +161,14 @@ def _coordinates(vm) -> list[str]:
     return [tex_name(c.name) for c in vm.coordinates]
 
 
+@lru_cache(maxsize=None)
+def _factor(expr: sp.Expr) -> sp.Expr:
+    """``sp.factor``, once per distinct entry (half the entries of (10)-(16) repeat)."""
+    return sp.factor(expr)
+
+
 def _compact(M: sp.MatrixBase) -> sp.MatrixBase:
-    return M.applyfunc(lambda e: sp.factor(e) if e != 0 else e)
+    return M.applyfunc(lambda e: _factor(e) if e != 0 else e)
 
 
 def _equations_of_motion(vm) -> Equation:
@@ -189,7 +196,6 @@ def _equations_of_motion(vm) -> Equation:
 
 def _state_space(vm) -> Equation:
     T = vm.transformation
-    n = len(vm.coordinates)
     r = [tex_name(s) for s in vm.state_names if not s.endswith("_dot")]
     state = [tex_name(s) for s in vm.state_names]
     rows = [
@@ -204,10 +210,8 @@ def _state_space(vm) -> Equation:
     ]
     rows.append(r"\textrm{P puts } (r, \dot r) \textrm{ in the order of Table III: "
                 r"rigid positions, rigid velocities, then each } q_m, \dot q_m")
-    G = T * sp.diag(*[1 / vm.mass_matrix[i, i] for i in range(n)])
-    Tinv = T.inv()
-    for name, M in (("K", vm.stiffness_matrix), ("C", vm.damping_matrix)):
-        shown = _compact(_with_lambda((G * M * Tinv).applyfunc(sp.expand), vm.modes))
+    for name in ("K", "C"):
+        shown = _compact(_with_lambda(vm.table_iii_blocks[name], vm.modes))
         rows.append(matrix(shown, rf"T M^{{-1}} {name} T^{{-1}}"))
     return Equation("16", "state equations in the variables of Table III (block form)",
                     tuple(rows))

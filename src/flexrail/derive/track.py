@@ -18,6 +18,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
+import math
+
 import mpmath
 import sympy as sp
 
@@ -83,6 +85,11 @@ def shaping_filter() -> ShapingFilter:
     return ShapingFilter(H, A, B, C, W, tuple(stable))
 
 
+def _rational(q) -> sp.Rational:
+    """A QQ element as a SymPy Rational."""
+    return sp.Rational(int(q.numerator), int(q.denominator))
+
+
 @lru_cache(maxsize=None)
 def pade_coefficients(n: int) -> tuple[tuple[sp.Rational, ...], tuple[sp.Rational, ...]]:
     """[n/n] Padé approximant of e^{-p}: (numerator, denominator) coefficients, p⁰ first.
@@ -92,20 +99,22 @@ def pade_coefficients(n: int) -> tuple[tuple[sp.Rational, ...], tuple[sp.Rationa
     """
     if n < 1:
         raise ParameterError("pade_order", n, "must be an integer >= 1")
-    e = [sp.Integer(-1) ** k / sp.factorial(k) for k in range(2 * n + 1)]   # e^{-p}
+    # exactly, over the rationals: SymPy's DomainMatrix over QQ, built from QQ elements
+    # (the same numbers as Matrix.LUsolve, without its expression arithmetic and without
+    # converting Matrix entries, which made orders 1-20 take a noticeable part of a second)
+    from sympy.polys.matrices import DomainMatrix
+    QQ = sp.QQ
+    e = [QQ((-1) ** k, math.factorial(k)) for k in range(2 * n + 1)]   # e^{-p}
     # N has degree n, so the coefficients of p^(n+1) .. p^(2n) of D(p)e^{-p} vanish:
     # sum_i d_i e_(k-i) = 0 with d_0 = 1, n linear equations in d_1 .. d_n.
-    M = sp.Matrix(n, n, lambda r, c: e[n + 1 + r - (c + 1)])
-    rhs = sp.Matrix(n, 1, lambda r, _: -e[n + 1 + r])
-    # exactly, over the rationals (SymPy's DomainMatrix: the same numbers as Matrix.LUsolve,
-    # without its expression arithmetic, which made orders 1-20 take seconds)
-    from sympy.polys.matrices import DomainMatrix
-    sol = DomainMatrix.from_Matrix(M).convert_to(sp.QQ).lu_solve(
-        DomainMatrix.from_Matrix(rhs).convert_to(sp.QQ)).to_Matrix()
-    d = (sp.Integer(1),) + tuple(sp.Rational(v) for v in sol)
+    M = DomainMatrix([[e[n + 1 + r - (c + 1)] for c in range(n)] for r in range(n)], (n, n), QQ)
+    rhs = DomainMatrix([[-e[n + 1 + r]] for r in range(n)], (n, 1), QQ)
+    sol = M.lu_solve(rhs).to_list_flat()
+    d = [QQ(1)] + sol
     # ... and N is the truncation of D(p)e^{-p} to degree n.
-    num = tuple(sp.Rational(sum(d[i] * e[k - i] for i in range(k + 1))) for k in range(n + 1))
-    den = tuple(sp.Rational(c) for c in d)
+    num = tuple(_rational(sum((d[i] * e[k - i] for i in range(k + 1)), QQ(0)))
+                for k in range(n + 1))
+    den = tuple(_rational(c) for c in d)
     return num, den
 
 

@@ -220,19 +220,29 @@ class VehicleModel:
         return sp.Matrix(rows).jacobian(q)
 
     @cached_property
+    def table_iii_blocks(self) -> dict[str, sp.Matrix]:
+        """T M⁻¹ K T⁻¹ (``K``), T M⁻¹ C T⁻¹ (``C``) and T M⁻¹ F for each input (``zw``,
+        ``zw_dot``, ``u``), expanded: the blocks of (16) in the positions p = T q."""
+        n = len(self.coordinates)
+        T = self.transformation
+        Tinv = T.inv()
+        Minv = sp.diag(*[1 / self.mass_matrix[i, i] for i in range(n)])
+        G = T * Minv
+        blocks = {"K": (G * self.stiffness_matrix * Tinv).applyfunc(sp.expand),
+                  "C": (G * self.damping_matrix * Tinv).applyfunc(sp.expand)}
+        blocks.update({k: (G * v).applyfunc(sp.expand) for k, v in self.input_matrices.items()})
+        return blocks
+
+    @cached_property
     def state_space(self) -> dict[str, sp.Matrix]:
         """A, B1 (ż_w), B2 (z_w), B3 (u) of (16) in the Table III state order.
 
         With p = T q, p̈ = T M⁻¹(-K T⁻¹ p - C T⁻¹ ṗ + F_w z_w + F_wd ż_w + F_u u).
         """
         n = len(self.coordinates)
-        T = self.transformation
-        Tinv = T.inv()
-        Minv = sp.diag(*[1 / self.mass_matrix[i, i] for i in range(n)])
-        G = T * Minv
-        Kp_ = (G * self.stiffness_matrix * Tinv).applyfunc(sp.expand)
-        Cp_ = (G * self.damping_matrix * Tinv).applyfunc(sp.expand)
-        inputs = {k: (G * v).applyfunc(sp.expand) for k, v in self.input_matrices.items()}
+        blocks = self.table_iii_blocks
+        Kp_, Cp_ = blocks["K"], blocks["C"]
+        inputs = {k: blocks[k] for k in ("zw", "zw_dot", "u")}
         # first-order form in (p, ṗ), then reorder to Table III
         A_pv = sp.zeros(2 * n, 2 * n)
         A_pv[:n, n:] = sp.eye(n)
