@@ -168,6 +168,20 @@ def bending_modes(n: int) -> tuple[FreeFreeMode, ...]:
     return tuple(modes)
 
 
+def _memo(f):
+    """``f`` remembering its values: every integral of :func:`check_modes` is taken on the
+    same quadrature nodes, so each Y_m and Y_m'' is evaluated once per node, not once per
+    integral (the same numbers, a fraction of the time)."""
+    values: dict = {}
+
+    def g(u):
+        v = values.get(u)
+        if v is None:
+            v = values[u] = f(u)
+        return v
+    return g
+
+
 def check_modes(modes: tuple[FreeFreeMode, ...], tol: float = 1e-20) -> dict[str, float]:
     """Verify normalisation and orthogonality by quadrature at 30 digits.
 
@@ -180,8 +194,8 @@ def check_modes(modes: tuple[FreeFreeMode, ...], tol: float = 1e-20) -> dict[str
         funcs = []
         for mode in modes:
             expr = mode.shape(xi)
-            funcs.append((sp.lambdify(xi, expr, "mpmath"),
-                          sp.lambdify(xi, sp.diff(expr, xi, 2), "mpmath"),
+            funcs.append((_memo(sp.lambdify(xi, expr, "mpmath")),
+                          _memo(sp.lambdify(xi, sp.diff(expr, xi, 2), "mpmath")),
                           mpmath.mpf(str(mode.lam))))
         quad = mpmath.quad
         for i, (Y, Ydd, lm) in enumerate(funcs):

@@ -80,11 +80,14 @@ def _modal_expansion() -> Equation:
 
 
 def _vanishes(expr: sp.Expr) -> bool:
-    """True when ``expr``, written in exponentials, is a fraction whose numerator expands
-    to zero: then it is zero for every λ and ξ.  (``simplify`` proves the same, ten times
-    slower.)"""
-    numerator, _ = sp.fraction(sp.together(expr.rewrite(sp.exp)))
-    return sp.expand(numerator) == 0
+    """True when ``expr`` is a fraction whose numerator expands to zero, its functions
+    (cosh λξ, cos λ, ...) taken as independent unknowns or, failing that, written in
+    exponentials: then it is zero for every λ and ξ.  (``simplify`` proves the same, ten
+    times slower.)"""
+    for form in (expr, expr.rewrite(sp.exp)):
+        if sp.expand(sp.fraction(sp.together(form))[0]) == 0:
+            return True
+    return False
 
 
 def _beam(vm) -> Equation:
