@@ -11,6 +11,7 @@ the one :mod:`flexrail.derive.vehicle` and :mod:`flexrail.derive.track` derived,
 from __future__ import annotations
 
 from dataclasses import replace
+from functools import lru_cache
 from typing import Mapping
 
 import sympy as sp
@@ -78,6 +79,17 @@ def _modal_expansion() -> Equation:
         zb + (x - L / 2) * thb + sp.Sum(Ym * qm, (sp.Symbol("m"), 1, sp.Symbol("N")))),))
 
 
+def _vanishes(expr: sp.Expr) -> bool:
+    """True when ``expr`` is a fraction whose numerator expands to zero, its functions
+    (cosh λξ, cos λ, ...) taken as independent unknowns or, failing that, written in
+    exponentials: then it is zero for every λ and ξ.  (``simplify`` proves the same, ten
+    times slower.)"""
+    for form in (expr, expr.rewrite(sp.exp)):
+        if sp.expand(sp.fraction(sp.together(form))[0]) == 0:
+            return True
+    return False
+
+
 def _beam(vm) -> Equation:
     """(3): the boundary conditions, their determinant and the mode shape they leave.
 
@@ -92,12 +104,12 @@ def _beam(vm) -> Equation:
     textbook = sp.cosh(lam * xi) + sp.cos(lam * xi) - sig * (sp.sinh(lam * xi)
                                                             + sp.sin(lam * xi))
     derived = beam.mode_shape_symbolic()
-    if sp.simplify((derived - textbook.subs(sig, sigma_of_lam)).rewrite(sp.exp)) != 0:
+    if not _vanishes(derived - textbook.subs(sig, sigma_of_lam)):
         raise DerivationError("the mode shape of the boundary conditions is not the "
                               "textbook free-free shape")
     stable = ((1 - sig) / 2 * sp.exp(lam * xi) + (1 + sig) / 2 * sp.exp(-lam * xi)
               + sp.cos(lam * xi) - sig * sp.sin(lam * xi))
-    if sp.simplify((stable - textbook).rewrite(sp.exp)) != 0:
+    if not _vanishes(stable - textbook):
         raise DerivationError("the evaluated form of the mode shape differs from (3)")
     rows = [matrix(beam.boundary_condition_matrix(), r"\mathrm{BC}"),
             equation(beam.characteristic_equation(), 0),
@@ -152,8 +164,14 @@ def _coordinates(vm) -> list[str]:
     return [tex_name(c.name) for c in vm.coordinates]
 
 
+@lru_cache(maxsize=None)
+def _factor(expr: sp.Expr) -> sp.Expr:
+    """``sp.factor``, once per distinct entry (half the entries of (10)-(16) repeat)."""
+    return sp.factor(expr)
+
+
 def _compact(M: sp.MatrixBase) -> sp.MatrixBase:
-    return M.applyfunc(lambda e: sp.factor(e) if e != 0 else e)
+    return M.applyfunc(lambda e: _factor(e) if e != 0 else e)
 
 
 def _equations_of_motion(vm) -> Equation:
@@ -181,7 +199,6 @@ def _equations_of_motion(vm) -> Equation:
 
 def _state_space(vm) -> Equation:
     T = vm.transformation
-    n = len(vm.coordinates)
     r = [tex_name(s) for s in vm.state_names if not s.endswith("_dot")]
     state = [tex_name(s) for s in vm.state_names]
     rows = [
@@ -196,10 +213,8 @@ def _state_space(vm) -> Equation:
     ]
     rows.append(r"\textrm{P puts } (r, \dot r) \textrm{ in the order of Table III: "
                 r"rigid positions, rigid velocities, then each } q_m, \dot q_m")
-    G = T * sp.diag(*[1 / vm.mass_matrix[i, i] for i in range(n)])
-    Tinv = T.inv()
-    for name, M in (("K", vm.stiffness_matrix), ("C", vm.damping_matrix)):
-        shown = _compact(_with_lambda((G * M * Tinv).applyfunc(sp.expand), vm.modes))
+    for name in ("K", "C"):
+        shown = _compact(_with_lambda(vm.table_iii_blocks[name], vm.modes))
         rows.append(matrix(shown, rf"T M^{{-1}} {name} T^{{-1}}"))
     return Equation("16", "state equations in the variables of Table III (block form)",
                     tuple(rows))
