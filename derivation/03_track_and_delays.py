@@ -24,7 +24,8 @@
 # numbers at the end come from the numeric runtime, which never imports SymPy and only
 # composes the generated track blocks (`track_blocks`, `PADE_COEFFICIENTS`):
 # `flexrail.runtime.plant.blocks` (Padé models of any order) and
-# `flexrail.runtime.report.track_report`.  Figures go to `$FLEXRAIL_FIGURES` (default: a temporary folder).
+# `flexrail.runtime.report.track_report`.  Opened in Jupyter, each figure shows in the cell
+# that draws it; it is also saved to `$FLEXRAIL_FIGURES` (default: a temporary folder).
 # Run as `python derivation/03_track_and_delays.py`.
 
 # %%
@@ -34,23 +35,20 @@ import tempfile
 from math import factorial
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+import sympy as sp
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import sympy as sp  # noqa: E402
-
-from flexrail.derive import track  # noqa: E402
-from flexrail.derive.display import show  # noqa: E402
-from flexrail.derive.symbols import Av, Lb, Lw, Omega_c, Omega_s, V, s  # noqa: E402
-from flexrail.derive.vehicle import VehicleModel  # noqa: E402
-from flexrail.generated import flexrail_model  # noqa: E402
-from flexrail.params import load_parameters, track_spectra  # noqa: E402
-from flexrail.runtime.plant import blocks  # noqa: E402
-from flexrail.runtime.report.comparison import bending_frequency  # noqa: E402
-from flexrail.runtime.model import load_model, systems  # noqa: E402
-from flexrail.runtime.report.track_report import (format_track_report, pade_phase_error,  # noqa: E402
+from flexrail.derive import track
+from flexrail.derive.display import show
+from flexrail.derive.symbols import Av, Lb, Lw, Omega_c, Omega_s, V, s
+from flexrail.derive.vehicle import VehicleModel
+from flexrail.generated import flexrail_model
+from flexrail.params import load_parameters, track_spectra
+from flexrail.runtime.plant import blocks
+from flexrail.runtime.report.comparison import bending_frequency
+from flexrail.runtime.model import load_model, systems
+from flexrail.runtime.report.track_report import (format_track_report, pade_phase_error,
                                                   track_report)
 
 FIGURES = Path(os.environ.get("FLEXRAIL_FIGURES") or tempfile.mkdtemp(prefix="flexrail-03-"))
@@ -245,7 +243,6 @@ ax.legend()
 ax.grid(True, which="both", alpha=0.3)
 fig.tight_layout()
 fig.savefig(FIGURES / "03_track_psd.png", dpi=120)
-plt.close(fig)
 
 # %% [markdown]
 # **Padé phase error** against the exact phase −ωζ for orders 1–6 and the three delays,
@@ -276,7 +273,6 @@ axes[0].set_ylabel("phase error (deg)")
 axes[-1].legend(fontsize=8)
 fig.tight_layout()
 fig.savefig(FIGURES / "03_pade_phase_error.png", dpi=120)
-plt.close(fig)
 
 # %% [markdown]
 # At 300 km/h the short delay ζ₂ = 30 ms is harmless, but ζ₃, ζ₄ ≈ 0.2 s put the bending

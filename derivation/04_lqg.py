@@ -132,13 +132,24 @@ for n in (2, 6, 12, 20):
 
 # %% [markdown]
 # ## Figs 2–7: time series (exactly shifted wheels), PSD, responses, trade-off front
+# The figures of `flexrail run`, as PNG: shown here in Jupyter, and saved to
+# `$FLEXRAIL_FIGURES` (default: a temporary folder).
 
 # %%
+figures = render_figures(c)
 out = os.environ.get("FLEXRAIL_FIGURES") or tempfile.mkdtemp(prefix="flexrail-04-")
-paths = write(render_figures(c), out)
-for p in paths:
+paths = write(figures, out)
+try:                            # in Jupyter, inline; as a plain script, the paths only
+    from IPython import get_ipython
+    from IPython.display import Image, display
+    inline = get_ipython() is not None
+except ImportError:
+    inline = False
+for name, p in zip(figures, paths):
     print(p)
     assert p.stat().st_size > 10_000
+    if inline:
+        display(Image(data=figures[name], format="png"))
 # the exact PSD integrates to the exact variance (0.05-50 Hz holds nearly all of it)
 var = np.trapezoid(c.psd["passive"]["az_center"], c.f_hz)
 print("∫PSD df / RMS² (passive az_center) =", var / c.rms["passive"]["az_center"] ** 2)
