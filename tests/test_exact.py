@@ -35,6 +35,23 @@ def test_closed_form_and_quadrature_agree_to_1e_6_passive_and_controlled():
             assert a.error[k] <= 1e-6 and b.error[k] <= 1e-6, k
 
 
+def test_quadrature_error_at_a_loose_rtol_bounds_its_distance_from_the_closed_form():
+    """At rtol = 1e-3 the quadrature stops early, and what it leaves out is mostly the
+    track tail beyond its last ω_max: the error it reports (|I32 - I16| plus the tail bound)
+    must still cover its actual distance from the closed form.  The passive vehicle's four
+    wheel responses differ in phase (front and rear bogies, the wheelbase delays), so the
+    tail is a sum of oscillating cross terms, bounded by the triangle inequality; its
+    closed form is accurate to ~1e-12, far below the distances measured here."""
+    params, model, sys, d = setup()
+    veh, trk = sys.exact_vehicle(), sys.track
+    exact = exact_rms(veh, trk, method="lyapunov")
+    loose = exact_rms(veh, trk, method="quadrature", rtol=1e-3)
+    for k in veh.performance:
+        distance = abs(loose.rms[k] / exact.rms[k] - 1.0)
+        assert distance > 100 * exact.error[k], k      # the tail dominates, not the reference
+        assert loose.error[k] + exact.error[k] >= distance, (k, loose.error[k], distance)
+
+
 def test_passive_exact_rms_equals_the_reference_lagged_covariance_closed_form():
     """tests/reference.py computes the passive exact-delay RMS from its own vehicle and
     filter, by lagged state covariances of four vehicle copies (no code shared)."""
