@@ -109,15 +109,18 @@ def test_sample_instants_match_shift_register_lyapunov_when_delays_are_multiples
 
 
 def test_every_phase_matches_shift_register_with_fractional_delays(default):
+    """Delays of 0, 3/4, 21/4 and 6 samples: the copies sample at phases 0, h/4 and 3h/4,
+    so a copy that sampled at d_k instead of h - d_k (a reversed phase) would show; with
+    half-sample delays h - d = d and it could not."""
     _, sys, _, _, veh, V = default
-    dt = 2 * WHEELBASE_DELAY_300        # delays 0, 0.5, 3.5, 4 samples: two phases
+    dt = 4 * WHEELBASE_DELAY_300 / 3
     ctl = _test_controller(veh, dt)
-    want = register_variances(veh, sys.track, ctl, V, 2)
+    want = register_variances(veh, sys.track, ctl, V, 4)
     names = veh.performance + veh.actuators
-    for i, phase in enumerate((0.0, dt / 2)):
-        got = sampled_exact_rms(veh, sys.track, ctl, V, phase=phase)
-        assert got.details["sample_phases"] == 2.0
-        assert _rel(got, want[i], names) < 1e-10
+    for i in range(4):
+        got = sampled_exact_rms(veh, sys.track, ctl, V, phase=i * dt / 4)
+        assert got.details["sample_phases"] == 3.0
+        assert _rel(got, want[i], names) < 1e-10, i
 
 
 def test_period_average_is_romberg_of_fine_instants_four_phases():
