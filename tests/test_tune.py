@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from flexrail.params import default_parameters
 from flexrail.runtime.report.comparison import compare
 from flexrail.runtime.model import load_model
@@ -19,6 +21,32 @@ def test_default_weights_meet_every_target_and_the_tuner_scores_as_run_does():
     for name, v in ev.improvement.items():
         if name in c.improvement_percent:
             assert abs(v - c.improvement_percent[name]) < 0.5, name
+
+
+def test_margins_of_made_up_figures_are_the_targets_worked_by_hand():
+    """DESIGN.md's targets on made-up RMS figures, each margin worked out by hand: a
+    margin is the distance to its target as a fraction (positive: met).  Travel 12 % over
+    passive against the +10 % limit is -0.02, 8 % over is +0.02; u1 at 90 % of Table IV's
+    7892.2 N is +0.10, u2 at 125 % of its 19060 N is -0.25."""
+    from flexrail.runtime.control.tune import margins_of
+    passive = {"az_center": 0.8, "pitch_acc": 0.25, "travel_front": 0.01, "travel_rear": 0.02,
+               "az_front": 1.5, "az_rear": 2.0, "u1": 0.0, "u2": 0.0}
+    active = {"az_center": 0.28, "pitch_acc": 0.1125, "travel_front": 0.0112,
+              "travel_rear": 0.0216, "az_front": 1.5, "az_rear": 1.8,
+              "u1": 0.9 * 7892.2, "u2": 1.25 * 19060.0}
+    margins, imp = margins_of(passive, active)
+    want_imp = {"az_center": 65.0, "pitch_acc": 55.0, "travel_front": -12.0,
+                "travel_rear": -8.0, "az_front": 0.0, "az_rear": 10.0}
+    want = {"az_center_reduction": 0.05, "pitch_acc_reduction": 0.05,
+            "az_front_reduction": 0.0, "az_rear_reduction": 0.10,
+            "travel_front_increase": -0.02, "travel_rear_increase": 0.02,
+            "u1_rms": 0.10, "u2_rms": -0.25}
+    assert imp == pytest.approx(want_imp, abs=1e-12)
+    assert margins == pytest.approx(want, abs=1e-12)
+    # exactly at every limit, every margin is zero
+    at = {"az_center": 0.32, "pitch_acc": 0.125, "travel_front": 0.011, "travel_rear": 0.022,
+          "az_front": 1.5, "az_rear": 2.0, "u1": 7892.2, "u2": 19060.0}
+    assert margins_of(passive, at)[0] == pytest.approx(dict.fromkeys(want, 0.0), abs=1e-12)
 
 
 def test_search_from_worse_weights_finds_every_margin_positive():
