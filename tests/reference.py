@@ -704,3 +704,62 @@ def exact_delay_rms(p: dict, modes: int = 1) -> dict:
                 R = (C[l] @ expm(-F * lag) @ P @ C[k].T).T
             var += np.diag(R)
     return dict(zip(PERFORMANCE_OUTPUTS, np.sqrt(var)))
+
+
+def closed_loop_exact_delay_rms(p: dict, controller, sensors, noise: dict,
+                                modes: int = 1) -> dict:
+    """Stationary RMS of the outputs and forces of this file's vehicle closed by a strictly
+    proper linear controller, with the wheel delays exact and white sensor noise.
+
+    ``controller`` has matrices A, B, C (and D = 0): xc' = A xc + B y, u = C xc, with
+    y = C1 x + D1 u + theta over ``sensors`` (rows built here from the physics), theta
+    white with E[theta theta^T] = diag(noise) delta.  The loop state is [x; xc]:
+
+        [x; xc]' = [[A_v, B3 C], [B C1, A + B D1 C]] [x; xc] + wheels + [0; B] theta,
+
+    z = C2 x + D C xc, u = C xc.  The track part is :func:`exact_delay_rms`'s lagged
+    covariance of four copies of the loop; the sensor noise is undelayed and independent
+    of the track, so its variance (one Lyapunov solve) adds.  Returns {name: RMS} over
+    :data:`PERFORMANCE_OUTPUTS` then u1, u2.
+    """
+    Ac, Bc, Cc = (np.asarray(getattr(controller, k), dtype=float) for k in ("A", "B", "C"))
+    assert not np.any(np.asarray(controller.D)), "a strictly proper controller (D = 0)"
+    veh = vehicle_state_space(p, modes, measurements=tuple(sensors))
+    A, B1, B2, B3, C1, D1, C2, D = (veh[k] for k in ("A", "B1", "B2", "B3", "C1", "D1",
+                                                     "C2", "D"))
+    n, nc = A.shape[0], Ac.shape[0]
+    Acl = np.block([[A, B3 @ Cc], [Bc @ C1, Ac + Bc @ D1 @ Cc]])
+    Cout = np.block([[C2, D @ Cc], [np.zeros((Cc.shape[0], n)), Cc]])
+    nl, no = n + nc, Cout.shape[0]
+    V, Av = float(p["V"]), float(p["Av"])
+    a, b = V * float(p["Omega_s"]), V * float(p["Omega_c"])
+    W = math.pi * Av / (V * float(p["Omega_s"]) ** 2)
+    zeta = wheel_delays(p)
+    N = 2 + 4 * nl
+    F = np.zeros((N, N))
+    F[:2, :2] = [[0.0, 1.0], [-a * b, -(a + b)]]
+    G = np.zeros((N, 1))
+    G[1, 0] = a * b
+    C = []
+    for k in range(4):
+        blk = slice(2 + k * nl, 2 + (k + 1) * nl)
+        F[blk, blk] = Acl
+        F[2 + k * nl:2 + k * nl + n, 0] = B2[:, k]
+        F[2 + k * nl:2 + k * nl + n, 1] = B1[:, k]
+        Ck = np.zeros((no, N))
+        Ck[:, blk] = Cout
+        C.append(Ck)
+    P = solve_continuous_lyapunov(F, -W * (G @ G.T))
+    var = np.zeros(no)
+    for k in range(4):
+        for l in range(4):
+            lag = zeta[l] - zeta[k]
+            if lag >= 0:
+                R = C[k] @ expm(F * lag) @ P @ C[l].T
+            else:
+                R = (C[l] @ expm(-F * lag) @ P @ C[k].T).T
+            var += np.diag(R)
+    Bn = np.vstack([np.zeros((n, len(sensors))), Bc])
+    Pn = solve_continuous_lyapunov(Acl, -Bn @ np.diag([noise[s] for s in sensors]) @ Bn.T)
+    var += np.diag(Cout @ Pn @ Cout.T)
+    return dict(zip(PERFORMANCE_OUTPUTS + ("u1", "u2"), np.sqrt(var)))

@@ -191,11 +191,19 @@ def test_shipped_skyhook_holds_the_hard_limits_and_is_reached_by_a_retune():
 
 def test_skyhook_on_the_lqg_sensor_override_equals_the_built_vehicle():
     """Loading the three accelerometers as the parameter set's sensors gives the same
-    exact-plant figures as the vehicle the skyhook builds from C2 rows."""
+    exact-plant figures as the vehicle the skyhook builds from C2 rows; and both are the
+    loop assembled independently: tests/reference.py's vehicle (written from the physics,
+    its accelerometer rows its own) closed by the skyhook's matrices by hand, with the
+    delays exact by lagged covariances (no select_sensors, no close_loop, no exact_rms)."""
+    import reference
     params = load_parameters(overrides=["lqg.sensors=az_front,az_rear,az_center"])
     sys = systems(load_model(), params)
     ctrl = skyhook_controller(sys)
     got = exact_rms(sys.exact_vehicle(), sys.track, ctrl, params.lqg.sensor_noise)
     want = evaluate_skyhook(default_parameters())
+    by_hand = reference.closed_loop_exact_delay_rms(
+        sys.values, ctrl, ("az_front", "az_rear", "az_center"), params.lqg.sensor_noise)
+    assert set(by_hand) == set(want.rms)
     for k, v in want.rms.items():
         assert got[k] == pytest.approx(v, rel=1e-10), k
+        assert by_hand[k] == pytest.approx(v, rel=1e-8), k
