@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import math
+import re
 import shutil
 from functools import lru_cache
 from pathlib import Path
@@ -21,6 +23,41 @@ ROOT = Path(__file__).resolve().parents[1]
 def default_comparison():
     from flexrail.runtime.report.comparison import Settings
     return compare(default_parameters(), settings=Settings(front_points=2))
+
+
+@lru_cache(maxsize=None)
+def direct_figures():
+    """Each controller of `run` evaluated directly, without the comparison: a fresh
+    design, the exact-delay evaluator called on each controller (sampled_exact_rms on the
+    1 ms one, the skyhook on its own three-accelerometer vehicle)."""
+    from flexrail.runtime.control.design import design_default
+    from flexrail.runtime.control.skyhook import (skyhook_controller, skyhook_noise,
+                                                  skyhook_vehicle)
+    from flexrail.runtime.model import load_model, systems
+    from flexrail.runtime.plant.exact import exact_rms
+    from flexrail.runtime.plant.sampled import sampled_exact_rms
+    params = default_parameters()
+    sys = systems(load_model(), params)
+    d = design_default(params, sys, 1e-3)
+    veh, trk = sys.exact_vehicle(), sys.track
+    return {"passive": exact_rms(veh, trk).rms,
+            "LQG": exact_rms(veh, trk, d.continuous, d.sensor_noise).rms,
+            "LQG 1 ms": sampled_exact_rms(veh, trk, d.discrete, d.sensor_noise).rms,
+            "skyhook": exact_rms(skyhook_vehicle(sys), trk, skyhook_controller(sys),
+                                 skyhook_noise(params)).rms}
+
+
+def _printed(text: str, value: float) -> None:
+    """``text`` is ``value`` printed with 4 significant digits ('%.4g')."""
+    x = float(text)
+    half = 0.5 * 10.0 ** (math.floor(math.log10(abs(value))) - 3)
+    assert abs(x - value) <= half * (1 + 1e-9), (text, value)
+
+
+def _percent(text: str, passive: float, active: float) -> None:
+    """``text`` is the reduction 100 (1 - active / passive), worked by hand, as '%.1f%%'."""
+    assert text.endswith("%")
+    assert abs(float(text[:-1]) - 100.0 * (1.0 - active / passive)) <= 0.05 + 1e-9, text
 
 
 def test_default_design_beats_the_paper_with_realistic_sensors():
@@ -52,6 +89,35 @@ def test_tables_say_which_plant_each_figure_is_on():
     text = format_tables(default_comparison())
     assert "EXACT-DELAY plant" in text and "Pade order 2 (NOT the vehicle)" in text
     assert "method error" in text
+
+
+def test_every_column_of_tables_iii_and_iv_is_the_direct_evaluation():
+    """Each number of Table III (passive, LQG, LQG 1 ms, skyhook and their % reductions)
+    and each RMS force of Table IV, read from the text, against :func:`direct_figures`."""
+    from flexrail.params import PERFORMANCE_OUTPUTS
+    from flexrail.runtime.report.tables import format_tables
+    lines = format_tables(default_comparison()).splitlines()
+    direct = direct_figures()
+    cases = ["passive", "LQG", "LQG 1 ms", "skyhook"]
+    start = next(i for i, ln in enumerate(lines) if ln.startswith("Table III"))
+    head = lines[start + 1]
+    at = [head.index(f"{label:>11}") for label in cases]
+    assert at == sorted(at), head                     # the columns, in this order
+    for offset, name in enumerate(PERFORMANCE_OUTPUTS, start=2):
+        row = lines[start + offset].split("|")[0].split()
+        assert row[0] == name and len(row) == 2 + 4 + 3, row
+        for label, cell in zip(cases, row[2:6]):
+            _printed(cell, direct[label][name])
+        for label, cell in zip(cases[1:], row[6:9]):
+            _percent(cell, direct["passive"][name], direct[label][name])
+    start = next(i for i, ln in enumerate(lines) if ln.startswith("Table IV"))
+    for offset, u in enumerate(("u1", "u2"), start=2):
+        row = lines[start + offset]
+        assert row.startswith(u)
+        forces = [float(x) for x in re.findall(r"(\d+) N", row.split("|")[0])]
+        assert len(forces) == 3 + 1, row               # three controllers, then the max
+        for label, f in zip(cases[1:], forces):
+            assert abs(f - direct[label][u]) <= 0.5 + 1e-9, (u, label, f)
 
 
 def test_plotted_curves_are_the_computed_responses():
@@ -104,9 +170,21 @@ def test_results_file_has_every_key_and_figures_exist(tmp_path, capsys):
     assert len(doc["figures"]) == 6 and doc["plant"] == "exact wheel delays"
     for f in doc["figures"]:
         assert Path(f).stat().st_size > 10_000
-    imp = doc["improvement_percent"]["az_center"]
-    want = 100 * (1 - doc["rms"]["active"]["az_center"] / doc["rms"]["passive"]["az_center"])
-    assert imp == pytest.approx(want)
+    # against the controllers evaluated directly, percentages worked by hand from those
+    direct = direct_figures()
+    for k, label in (("passive", "passive"), ("active", "LQG"), ("discrete", "LQG 1 ms"),
+                     ("skyhook", "skyhook")):
+        for name, v in doc["rms"][k].items():
+            assert v == pytest.approx(direct[label][name], rel=1e-9), (k, name)
+    for name, v in doc["improvement_percent"].items():
+        by_hand = 100 * (1 - direct["LQG"][name] / direct["passive"][name])
+        assert v == pytest.approx(by_hand, rel=1e-9, abs=1e-9), name
+    for k, label in (("discrete", "LQG 1 ms"), ("skyhook", "skyhook")):
+        for name, v in doc["improvement_percent_by_controller"][k].items():
+            by_hand = 100 * (1 - direct[label][name] / direct["passive"][name])
+            assert v == pytest.approx(by_hand, rel=1e-9, abs=1e-9), (k, name)
+    for u in ("u1", "u2"):
+        assert doc["actuators"][u]["rms"] == pytest.approx(direct["LQG"][u], rel=1e-9)
 
 
 def test_parameter_change_needs_no_regeneration():
