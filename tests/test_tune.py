@@ -12,15 +12,41 @@ from flexrail.runtime.control.tune import Problem, evaluate, tune
 
 def test_default_weights_meet_every_target_and_the_tuner_scores_as_run_does():
     """The tuner scores the unreduced 52-state design; run reports the shipped 28-state
-    reduction: within half a point of each other (the reduction's cost)."""
+    reduction: within half a point of each other (the reduction's cost).  The independent
+    side: the tuner's controller closed around tests/reference.py's vehicle by hand
+    (its RMS), the passive RMS of reference.exact_delay_rms, and every percentage and
+    margin worked by hand from those RMS values and DESIGN.md's targets."""
+    import reference
+    from flexrail.runtime.control.design import exogenous_lqr, lqg_controller, lqg_weights
     from flexrail.runtime.report.comparison import Settings
     params = default_parameters()
-    ev = evaluate(Problem.of(params, load_model()), params.lqg)
+    problem = Problem.of(params, load_model())
+    ev = evaluate(problem, params.lqg)
     assert ev.worst > 0.0, ev.margins
+    Q, R, _ = lqg_weights(params, problem.design_model)
+    ctrl = lqg_controller(problem.design_model, exogenous_lqr(problem.design_model, Q, R,
+                                                               len(problem.sys.states)),
+                          problem.kalman)
+    values = problem.sys.values
+    active = reference.closed_loop_exact_delay_rms(values, ctrl, params.lqg.sensors,
+                                                   params.lqg.sensor_noise)
+    passive = reference.exact_delay_rms(values)
+    for name, v in active.items():
+        assert ev.rms[name] == pytest.approx(v, rel=1e-7), name
+    pct = {n: 100.0 * (1.0 - active[n] / passive[n]) for n in passive}
+    assert ev.improvement == pytest.approx(pct, rel=1e-7)
+    want = {"az_center_reduction": (pct["az_center"] - 60.0) / 100,
+            "pitch_acc_reduction": (pct["pitch_acc"] - 50.0) / 100,
+            "az_front_reduction": pct["az_front"] / 100, "az_rear_reduction": pct["az_rear"] / 100,
+            "travel_front_increase": (10.0 + pct["travel_front"]) / 100,
+            "travel_rear_increase": (10.0 + pct["travel_rear"]) / 100,
+            "u1_rms": 1 - active["u1"] / 7892.2, "u2_rms": 1 - active["u2"] / 19060.0}
+    assert ev.margins == pytest.approx(want, rel=1e-6, abs=1e-9)
+    assert min(want.values()) > 0.0
     c = compare(params, settings=Settings(front_points=0))
-    for name, v in ev.improvement.items():
-        if name in c.improvement_percent:
-            assert abs(v - c.improvement_percent[name]) < 0.5, name
+    for name, v in pct.items():
+        run = 100.0 * (1.0 - c.rms["active"][name] / c.rms["passive"][name])
+        assert abs(v - run) < 0.5, name
 
 
 def test_margins_of_made_up_figures_are_the_targets_worked_by_hand():
