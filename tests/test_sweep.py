@@ -192,11 +192,12 @@ def test_a_controller_file_gives_the_same_figures_as_the_same_controller(tmp_pat
     from flexrail.runtime.control.design import design_controller
     from flexrail.runtime.model import load_model, systems
     from flexrail.runtime.sweep.point import evaluate_point, load_controller_json, make_context
+    from flexrail.runtime.control.controller_file import controller_document
+    from flexrail.runtime.plant.exact import exact_rms
     base = load_parameters()
     c = design_controller(base, systems(load_model(), base), dt=None).continuous
-    doc = {"format": "flexrail-controller/1", "sensors": list(c.sensors),
-           "actuators": list(c.actuators),
-           "continuous": {k: getattr(c, k).tolist() for k in ("A", "B", "C", "D")}}
+    # the file as export-controller writes it: through controller_document
+    doc = controller_document(c, None, {"model": "test", "weights": {}})
     (tmp_path / "c.json").write_text(json.dumps(doc))
     loaded = load_controller_json(tmp_path / "c.json")
     assert np.array_equal(loaded.A, c.A) and loaded.sensors == c.sensors
@@ -210,6 +211,13 @@ def test_a_controller_file_gives_the_same_figures_as_the_same_controller(tmp_pat
     r1 = evaluate_point(make_context(s1), 0, {"speed_kmh": 280.0})
     r2 = evaluate_point(make_context(s2), 0, {"speed_kmh": 280.0})
     assert r1["fixed.az_center"] == r2["fixed.az_center"] and r1["fixed.u2"] == r2["fixed.u2"]
+    # and both are the controller evaluated directly on the exact plant at 280 km/h
+    at = load_parameters(overrides=["speed_kmh=280"])
+    sys280 = systems(load_model(), at)
+    direct = exact_rms(sys280.exact_vehicle(), sys280.track, c, at.lqg.sensor_noise)
+    for name in ("az_center", "pitch_acc", "travel_front", "u1", "u2"):   # within the
+        tol = 1e-9 + 2 * direct.error[name]                                 # method error
+        assert r1[f"fixed.{name}"] == pytest.approx(direct.rms[name], rel=tol), name
 
 
 def test_the_actuator_lag_multiplies_the_controller_by_a_first_order_lag():
