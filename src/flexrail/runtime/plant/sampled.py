@@ -84,287 +84,22 @@ References
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
-from flexrail.errors import DesignError, ModelError, ParameterError
-from flexrail.runtime.plant.blocks import (ExactRMS, LinearController, TrackBlocks, Vehicle,
-                                           sensor_intensities)
+from flexrail.errors import DesignError, ParameterError
+from flexrail.runtime.plant.blocks import ExactRMS, LinearController, TrackBlocks, Vehicle, \
+    sensor_intensities
+from flexrail.runtime.plant.periodic import (SNAP, PeriodicCovariance, Timing, sample_timing,
+                                             unit_variance_scale)
+from flexrail.runtime.plant.sampled_loop import Flows, check_controller, sampled_loop
 
 __all__ = ["sampled_exact_rms"]
 
-_SNAP = 1e-9            # a delay within this fraction of dt of a sample multiple is one
 _NODES = (3, 6)         # Gauss-Legendre nodes per panel: error estimate and result
 _PANEL_RATE = 0.5       # a panel spans at most this over the fastest continuous rate
 _RTOL = 1e-10           # panels are doubled until the quadrature error is below this
 _MAX_DOUBLINGS = 4
-
-
-# ---------------------------------------------------------------- the sampled loop
-@dataclass(frozen=True, eq=False)
-class _Loop:
-    """One copy of the loop, state a = [xf; x; u; xc] (sizes nf, n, m, nc)."""
-
-    Af: np.ndarray
-    Bf: np.ndarray
-    W: float
-    A: np.ndarray
-    B3: np.ndarray
-    G: tuple[np.ndarray, ...]    # (n, nf) per wheel
-    J: np.ndarray                # (na, na): the sample, on a (identity on xf)
-    J_noise: np.ndarray          # (na, r): θ into a at a sample
-    C: np.ndarray                # (p + m, na): [z; u] from a
-    h: float
-
-    @property
-    def sizes(self) -> tuple[int, int, int, int]:
-        nf, n, m = self.Af.shape[0], self.A.shape[0], self.B3.shape[1]
-        return nf, n, m, self.J.shape[0] - nf - n - m
-
-    def scaled(self, scale: np.ndarray) -> _Loop:
-        """The same loop in the coordinates a = diag(scale) ã.
-
-        The states' variances span ~13 decades (m² to N²); in coordinates of unit
-        variance the Stein equations and their residuals lose nothing to that spread.
-        """
-        nf, n, m, _ = self.sizes
-        f, x, u = scale[:nf], scale[nf:nf + n], scale[nf + n:nf + n + m]
-        return _Loop(self.Af * f[None, :] / f[:, None], self.Bf / f[:, None], self.W,
-                     self.A * x[None, :] / x[:, None], self.B3 * u[None, :] / x[:, None],
-                     tuple(G * f[None, :] / x[:, None] for G in self.G),
-                     self.J * scale[None, :] / scale[:, None], self.J_noise / scale[:, None],
-                     self.C * scale[None, :], self.h)
-
-
-def _check(vehicle: Vehicle, controller: LinearController) -> None:
-    if not isinstance(controller, LinearController) or not controller.is_discrete:
-        raise ParameterError("controller", getattr(controller, "name", controller),
-                             "a discrete LinearController (dt set); use exact_rms for a "
-                             "continuous one")
-    if controller.sensors != vehicle.sensors or controller.actuators != vehicle.actuators:
-        raise ParameterError("controller", controller.name,
-                             f"sensors {list(controller.sensors)} and actuators "
-                             f"{list(controller.actuators)} must be the vehicle's "
-                             f"{list(vehicle.sensors)}, {list(vehicle.actuators)}")
-
-
-def _loop(vehicle: Vehicle, track: TrackBlocks, c: LinearController) -> _Loop:
-    """The sample map J (algebraic loop through D D1 solved) and the blocks of a copy."""
-    v = vehicle
-    n, m, r, nc, nf = v.A.shape[0], len(v.actuators), len(v.sensors), c.n_states, \
-        track.Af.shape[0]
-    loop_gain = np.eye(m) - c.D @ v.D1
-    size = 1.0 + np.linalg.norm(c.D @ v.D1, 2)
-    if np.linalg.svd(loop_gain, compute_uv=False)[-1] <= 1e-12 * size:
-        raise DesignError(f"controller {c.name}: I - D D1 is singular (the algebraic loop "
-                          f"through the sensors' feed-through has no unique force)")
-    Mi = np.linalg.inv(loop_gain)
-    ix, iu, ic = slice(nf, nf + n), slice(nf + n, nf + n + m), slice(nf + n + m, None)
-    na = nf + n + m + nc
-    J = np.zeros((na, na))
-    J[:nf, :nf] = np.eye(nf)
-    J[ix, ix] = np.eye(n)
-    J[iu, ix] = Mi @ c.D @ v.C1                       # u = M (C xc + D C1 x + D θ)
-    J[iu, ic] = Mi @ c.C
-    y_x = v.C1 + v.D1 @ J[iu, ix]                     # y = C1 x + D1 u + θ
-    J[ic, ix] = c.B @ y_x
-    J[ic, ic] = c.A + c.B @ v.D1 @ J[iu, ic]
-    J_noise = np.zeros((na, r))
-    J_noise[iu] = Mi @ c.D
-    J_noise[ic] = c.B @ (np.eye(r) + v.D1 @ Mi @ c.D)
-    C = np.zeros((len(v.performance) + m, na))
-    C[:len(v.performance), ix] = v.C2
-    C[:len(v.performance), iu] = v.D
-    C[len(v.performance):, iu] = np.eye(m)
-    G = tuple(np.outer(v.B1[:, k], track.Cf[1]) + np.outer(v.B2[:, k], track.Cf[0])
-              for k in range(4))
-    return _Loop(track.Af, track.Bf, track.W, v.A, v.B3, G, J, J_noise, C, c.dt)
-
-
-# ---------------------------------------------------------------- flows between samples
-class _Flows:
-    """Transitions :math:`\\Phi_k(s)` of the copies and the noise integrals Q_kl(s).
-
-    Every function takes an array of durations and calls ``scipy.linalg.expm`` once on
-    the stack (one call per stack is far cheaper than one per matrix).
-    """
-
-    def __init__(self, loop: _Loop) -> None:
-        self.loop = loop
-        nf, n, m, _ = loop.sizes
-        self.nf, self.nq, self.na = nf, n + m, loop.J.shape[0]
-        self.ncont = nf + n + m     # [xf; x; u]: the part of a copy that moves between samples
-
-    def _generator(self, ks, held: bool = True) -> np.ndarray:
-        """Of [xf; x_k; u_k; ...] for the copies ks (u is held between samples), or of
-        [xf; x_k; ...] without the forces (``held=False``: what the noise reaches)."""
-        L, nf = self.loop, self.nf
-        n = L.A.shape[0]
-        width = self.nq if held else n
-        size = nf + len(ks) * width
-        F = np.zeros((size, size))
-        F[:nf, :nf] = L.Af
-        for i, k in enumerate(ks):
-            o = nf + i * width
-            F[o:o + n, :nf] = L.G[k]
-            F[o:o + n, o:o + n] = L.A
-            if held:
-                F[o:o + n, o + n:o + self.nq] = L.B3
-        return F
-
-    def transitions(self, k: int, s) -> np.ndarray:
-        """:math:`\\Phi_k(s)`, (N, na, na)."""
-        s = np.atleast_1d(np.asarray(s, dtype=float))
-        E = scipy.linalg.expm(self._generator((k,))[None] * s[:, None, None])
-        out = np.zeros((s.size, self.na, self.na))
-        out[:] = np.eye(self.na)
-        out[:, :self.ncont, :self.ncont] = E
-        return out
-
-    def noisy(self, ks, s):
-        """([Φ_k(s) for k in ks], {(k, l): Q_kl(s)}), each (N, na, na); Q by Van Loan [2]_
-        on [xf; x_k; ...] alone (the noise does not reach the held forces)."""
-        s = np.atleast_1d(np.asarray(s, dtype=float))
-        F = self._generator(ks, held=False)
-        size, nf, n = F.shape[0], self.nf, self.loop.A.shape[0]
-        big = np.zeros((2 * size, 2 * size))
-        big[:size, :size] = -F
-        big[:nf, size:size + nf] = self.loop.W * (self.loop.Bf @ self.loop.Bf.T)
-        big[size:, size:] = F.T
-        E = scipy.linalg.expm(big[None] * s[:, None, None])
-        Q = np.swapaxes(E[:, size:, size:], 1, 2) @ E[:, :size, size:]
-        Q = 0.5 * (Q + np.swapaxes(Q, 1, 2))
-        rows = [np.r_[0:nf, nf + i * n:nf + (i + 1) * n] for i in range(len(ks))]
-        cont = np.r_[0:nf + n]                       # [xf; x] inside a copy's state
-        Qs = {}
-        for i, k in enumerate(ks):
-            for j, l in enumerate(ks):
-                Qa = np.zeros((s.size, self.na, self.na))
-                Qa[:, cont[:, None], cont[None, :]] = Q[:, rows[i]][:, :, rows[j]]
-                Qs[(k, l)] = Qa
-        return [self.transitions(k, s) for k in ks], Qs
-
-
-# ---------------------------------------------------------------- periodic solution
-class _Stein:
-    """X = M_k X M_l^T + R for the copies' monodromies: Cayley transform
-    :math:`\\tilde M = (M + I)^{-1}(M - I)` turns it into
-    :math:`\\tilde M_k X + X\\tilde M_l^T = -2(M_k + I)^{-1} R (M_l + I)^{-T}`, solved on
-    the real Schur forms (LAPACK trsyl)."""
-
-    def __init__(self, monodromies) -> None:
-        self.forms = []
-        for M in monodromies:
-            I = np.eye(M.shape[0])
-            inv = np.linalg.inv(M + I)
-            T, U = scipy.linalg.schur(inv @ (M - I), output="real")
-            self.forms.append((T, U, inv))
-
-    def solve(self, k: int, l: int, R: np.ndarray) -> np.ndarray:
-        Tk, Uk, Pk = self.forms[k]
-        Tl, Ul, Pl = self.forms[l]
-        rhs = Uk.T @ (-2.0 * Pk @ R @ Pl.T) @ Ul
-        X, scale, info = scipy.linalg.lapack.dtrsyl(Tk, Tl, rhs, trana="N", tranb="T", isgn=1)
-        if info < 0:  # pragma: no cover - an argument error of ours
-            raise ModelError(f"LAPACK dtrsyl: argument {-info} is wrong")
-        return Uk @ (X / scale) @ Ul.T
-
-
-@dataclass(frozen=True)
-class _Timing:
-    """Where the samples fall: ζ_k = m_k h + d_k; copy k samples at phase φ_k ≡ -d_k."""
-
-    m: np.ndarray
-    d: np.ndarray
-    phases: np.ndarray          # the copies' distinct sample phases, sorted, in [0, h)
-    phase_of: tuple[int, ...]   # index into phases of each copy's phase
-
-
-def _timing(delays: np.ndarray, h: float) -> _Timing:
-    q = np.asarray(delays, dtype=float) / h
-    near = np.abs(q - np.round(q)) <= _SNAP
-    m = np.where(near, np.round(q), np.floor(q)).astype(int)
-    d = np.where(near, 0.0, delays - m * h)
-    phi = np.where(d > 0.0, h - d, 0.0)
-    phases: list[float] = []
-    for p in sorted(phi):
-        if not phases or p - phases[-1] > _SNAP * h:
-            phases.append(float(p))
-    index = tuple(int(np.argmin(np.abs(np.array(phases) - p))) for p in phi)
-    return _Timing(m, d, np.array(phases), index)
-
-
-class _Periodic:
-    """Σ_kl (k <= l) just after each sample phase, from the Stein equations over a period.
-
-    ``after[i][(k, l)]`` is the refined solution, ``correction[i][(k, l)]`` the
-    refinement step it took (its size is the error estimate of the solve).
-    """
-
-    def __init__(self, flows: _Flows, timing: _Timing) -> None:
-        self.flows, self.timing, self.J = flows, timing, flows.loop.J
-        h, ph = flows.loop.h, timing.phases
-        lengths = np.diff(np.r_[ph, ph[0] + h])
-        Phis, Qs = flows.noisy(tuple(range(4)), lengths)
-        self.segments = [([P[i] for P in Phis], {p: Q[i] for p, Q in Qs.items()})
-                         for i in range(len(ph))]
-        self.pairs = [(k, l) for k in range(4) for l in range(k, 4)]
-        mono = []
-        for k in range(4):
-            M = np.eye(flows.na)
-            for i in range(len(ph)):
-                M = self._jump(self.segments[i][0][k] @ M, k, (i + 1) % len(ph))
-            mono.append(M)
-        self.monodromies = mono
-        self.stein = _Stein(mono)
-        zero = {p: np.zeros((flows.na, flows.na)) for p in self.pairs}
-        R = self.period(zero, noise=True)[0]
-        X = {p: self.stein.solve(*p, R[p]) for p in self.pairs}
-        res = self.period(X, noise=True)[0]        # one period from X should give X back
-        dX = {p: self.stein.solve(*p, res[p] - X[p]) for p in self.pairs}
-        self.after = self.period({p: X[p] + dX[p] for p in self.pairs}, noise=True)[1]
-        self.correction = self.period(dX, noise=False)[1]
-
-    def _jump(self, M: np.ndarray, k: int, i: int, right: bool = False) -> np.ndarray:
-        if self.timing.phase_of[k] != i:
-            return M
-        return M @ self.J.T if right else self.J @ M
-
-    def period(self, X: dict, noise: bool):
-        """One period from the first phase: (Σ at its end, [Σ just after each phase])."""
-        n_ph = len(self.timing.phases)
-        S, out = dict(X), [dict(X)]
-        for i in range(n_ph):
-            Phis, Qs = self.segments[i]
-            nxt = (i + 1) % n_ph
-            for k, l in self.pairs:
-                Y = Phis[k] @ S[(k, l)] @ Phis[l].T
-                if noise:
-                    Y = Y + Qs[(k, l)]
-                S[(k, l)] = self._jump(self._jump(Y, k, nxt), l, nxt, right=True)
-            if nxt:
-                out.append(dict(S))
-        return S, out
-
-    def at(self, k: int, l: int, which: int, corrected: bool) -> np.ndarray:
-        """Σ_kl (any order) just after the samples at the phase of copy ``which``."""
-        src = (self.correction if corrected else self.after)[self.timing.phase_of[which]]
-        return src[(k, l)] if k <= l else src[(l, k)].T
-
-
-def _scale(flows: _Flows) -> np.ndarray:
-    """RMS of each state of a copy under the track, from each wheel's loop alone (phase 0)."""
-    L = flows.loop
-    var = np.zeros(flows.na)
-    for k in range(4):
-        (Phi,), Qs = flows.noisy((k,), [L.h])
-        M = L.J @ Phi[0]
-        P = scipy.linalg.solve_discrete_lyapunov(M, L.J @ Qs[(k, k)][0] @ L.J.T,
-                                                 method="bilinear")
-        var += np.abs(np.diag(P))
-    return np.sqrt(np.maximum(var / 4.0, 1e-24 * max(float(var.max()), 1e-300)))
 
 
 # ---------------------------------------------------------------- the variance at phase t
@@ -375,7 +110,7 @@ class _Terms:
     cross term of wheels k, l.
     """
 
-    def __init__(self, flows: _Flows, timing: _Timing, periodic: _Periodic,
+    def __init__(self, flows: Flows, timing: Timing, periodic: PeriodicCovariance,
                  V: np.ndarray) -> None:
         self.flows, self.timing, self.per = flows, timing, periodic
         L = flows.loop
@@ -386,7 +121,7 @@ class _Terms:
             for l in range(k + 1, 4):
                 a, b = (k, l) if tau[k] <= tau[l] else (l, k)
                 delta = (timing.d[b] - timing.d[a]) % h
-                if delta < _SNAP * h or h - delta < _SNAP * h:
+                if delta < SNAP * h or h - delta < SNAP * h:
                     delta = 0.0
                 lag = int(round((tau[b] - tau[a] - delta) / h))
                 self.terms.append(("cross", a, b, delta, lag))
@@ -513,7 +248,7 @@ def sampled_exact_rms(vehicle: Vehicle, track: TrackBlocks, controller: LinearCo
     DesignError
         The sampled loop is not stable, or I - D D1 is singular.
     """
-    _check(vehicle, controller)
+    check_controller(vehicle, controller)
     h = controller.dt
     V = sensor_intensities(vehicle.sensors, sensor_noise,
                       bool(np.any(controller.B) or np.any(controller.D)))
@@ -521,8 +256,8 @@ def sampled_exact_rms(vehicle: Vehicle, track: TrackBlocks, controller: LinearCo
         phase = float(phase)
         if not (math.isfinite(phase) and 0.0 <= phase < h):
             raise ParameterError("phase", phase, f"None or a time in [0, dt = {h:g}) s")
-    loop = _loop(vehicle, track, controller)
-    flows = _Flows(loop)
+    loop = sampled_loop(vehicle, track, controller)
+    flows = Flows(loop)
     nf = flows.nf
     M0 = (loop.J @ flows.transitions(0, h)[0])[nf:, nf:]
     rho = float(np.max(np.abs(np.linalg.eigvals(M0))))
@@ -530,9 +265,9 @@ def sampled_exact_rms(vehicle: Vehicle, track: TrackBlocks, controller: LinearCo
         raise DesignError(f"the sampled-data loop of controller {controller.name} at dt = "
                           f"{h:g} s is unstable (spectral radius {rho:.6g} >= 1): no "
                           f"stationary RMS")
-    flows = _Flows(loop.scaled(_scale(flows)))
-    timing = _timing(track.delays, h)
-    terms = _Terms(flows, timing, _Periodic(flows, timing), V)
+    flows = Flows(loop.scaled(unit_variance_scale(flows)))
+    timing = sample_timing(track.delays, h)
+    terms = _Terms(flows, timing, PeriodicCovariance(flows, timing), V)
     rate = 2.0 * max(np.max(np.abs(np.linalg.eigvals(loop.A))),
                      np.max(np.abs(np.linalg.eigvals(loop.Af))))
     outputs = vehicle.performance + vehicle.actuators
