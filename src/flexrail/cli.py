@@ -98,6 +98,9 @@ def _parser() -> argparse.ArgumentParser:
     exp.add_argument("--json", metavar="FILE",
                      help="write the controller as flexrail-controller/1 JSON (continuous "
                           "and discrete, for python-control, Octave or MATLAB)")
+    exp.add_argument("--force", action="store_true",
+                     help="write a controller whose sample time is refused (unstable, or "
+                          "beyond the stated accuracy), the warning in its design block")
     _add_c_prefix(exp)
     _add_export_fmu(sub)
     _sweep_parser(sub)
@@ -267,15 +270,21 @@ def cmd_export_controller(args) -> int:
     from flexrail.runtime.control.design import design_default
     from flexrail.runtime.control.export import controller_context, export_design
     from flexrail.runtime.control.controller_file import controller_document
-    from flexrail.runtime.plant.exact import exact_rms, improvement
+    from flexrail.runtime.plant.exact import exact_rms
     from flexrail.runtime.control.design import design_accuracy
     from flexrail.runtime.model import load_model, systems
+    from flexrail.runtime.control.sample_time import judge_sample_time, without_warnings
     model = load_model(args.model)
     sys = systems(model, params)
-    design = design_default(params, sys, dt)
+    design = without_warnings(design_default, params, sys, dt)
     dlqg = export_design(design, model.content_hash)
     veh, trk = sys.exact_vehicle(), sys.track
     passive = exact_rms(veh, trk)
+    verdict = judge_sample_time(design, dlqg, veh, trk, passive)
+    if not verdict.ok and not args.force:
+        from flexrail.errors import DesignError
+        raise DesignError(f"--dt {dt:g}: refused, {verdict.sentence()}; choose a shorter "
+                          f"sample time, or pass --force to write it anyway")
     if args.json:
         from flexrail.runtime.plant.exact import LinearController
         shipped = LinearController(dlqg.Ad, dlqg.Bd, dlqg.Cd, dlqg.Dd, dlqg.sensors,
@@ -286,6 +295,8 @@ def cmd_export_controller(args) -> int:
             "operating_point": {"speed_kmh": params.speed_kmh,
                                 "spectrum": params.spectrum.name, "modes": params.modes},
             "model_content_hash": model.content_hash, "c_design_hash": dlqg.design_hash,
+            **({} if verdict.ok else {"warning": f"written with --force: "
+                                      f"{verdict.sentence()}"}),
             "accuracy": {**design_accuracy(params, design), "what": (
                 "spread of each table, relative to its largest entry, when the design "
                 "model is perturbed by 1e-15 of each entry: the digits that are data")}})
@@ -300,20 +311,17 @@ def cmd_export_controller(args) -> int:
         print(f"wrote {prefix}_lqg.h, {prefix}_lqg.c to {out}/: sampled every {dlqg.dt:g} s, "
               f"{dlqg.n_states} states, design hash {dlqg.design_hash}, model "
               f"{model.content_hash} ({model.source})")
-    from flexrail.runtime.control.discrete import sampled_data_loop
-    rho = sampled_data_loop(design.plant, dlqg).spectral_radius
+    if not verdict.ok:
+        _error(f"warning: --force: written although {verdict.sentence()}")
     print(f"{design.description}; sampled loop on the design model: spectral radius "
-          f"{rho:.6f}; controller alone: continuous "
+          f"{verdict.spectral_radius:.6f}; controller alone: continuous "
           f"{'stable' if design.continuous.is_stable else 'UNSTABLE'}, discrete "
           f"{'stable' if design.discrete.is_stable else 'UNSTABLE'}")
     print("exact-delay plant, reduction of the RMS over passive (%):")
-    rows = [("continuous", design.continuous), (f"discrete {dt:g} s", design.discrete)]
-    for label, ctrl in rows:
-        try:
-            res = exact_rms(veh, trk, ctrl, design.sensor_noise)
-        except (ImportError, NotImplementedError):
+    for label, ctrl, res in verdict.rows:
+        if res is None:
             continue
-        imp = improvement(passive.rms, res.rms)
+        imp = verdict.improvements[label]
         print(f"  {label:<18}" + "  ".join(f"{k} {v:+.1f}" for k, v in imp.items())
               + f"  (u1 {res.rms['u1']:.0f} N, u2 {res.rms['u2']:.0f} N; method error "
               f"{res.max_error:.1e}; controller {'stable' if ctrl.is_stable else 'UNSTABLE'})")

@@ -11,6 +11,7 @@ from flexrail.errors import FileError, ParameterError
 from flexrail.params.overrides import _apply_overrides
 from flexrail.params.presets import _default_data
 from flexrail.params.schema import Parameters, _table
+from flexrail.params.toml_file import loads_limited
 from flexrail.params.validate import _validate
 
 
@@ -41,7 +42,7 @@ def _read_toml(path: Path) -> dict[str, Any]:
         raise ParameterError("--params", str(path), f"is not UTF-8 text (byte {exc.start}: "
                              f"{data[exc.start:exc.start + 1]!r})") from None
     try:
-        return tomllib.loads(text)
+        return loads_limited(text, str(path))
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError("--params", str(path), f"is not valid TOML ({exc})") from None
 

@@ -21,6 +21,8 @@ from flexrail.errors import MISSING, ParameterError
 MAX_MODES = 10
 MAX_PADE_ORDER = 20
 MAX_SAMPLE_TIME = 0.1   # s: the discrete LQG controller's sample time, at most
+MIN_SAMPLE_TIME = 1e-6  # s: and at least (below it the discrete Riccati equations lose
+                        # every digit to exp(A dt) - I; 5e-324 overflows them)
 
 # The catalogue of output signals (DESIGN.md): performance outputs z and measurements y
 # are both drawn from it.
@@ -248,13 +250,14 @@ def check_symbol_values(values: Mapping[str, Any]) -> None:
 
 
 def parse_sample_time(value: Any, name: str = "dt") -> float:
-    """The sample time of a discrete controller (``--dt``), seconds: finite, in (0, 0.1].
+    """The sample time of a discrete controller (``--dt``), seconds: finite, in [1e-6, 0.1].
 
     A string is parsed as a number.  The bound is the schema's, not a stability
     guarantee: the sampled-data loop is checked for stability where the controller is
     made (:func:`flexrail.runtime.control.export.export_controller`).
     """
-    allowed = f"must be a sample time in seconds, a finite number in (0, {MAX_SAMPLE_TIME:g}]"
+    allowed = (f"must be a sample time in seconds, a finite number in [{MIN_SAMPLE_TIME:g}, "
+               f"{MAX_SAMPLE_TIME:g}]")
     raw = value
     if isinstance(value, str):
         try:
@@ -264,6 +267,6 @@ def parse_sample_time(value: Any, name: str = "dt") -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParameterError(name, raw, allowed)
     v = float(value)
-    if not math.isfinite(v) or not 0.0 < v <= MAX_SAMPLE_TIME:
+    if not math.isfinite(v) or not MIN_SAMPLE_TIME <= v <= MAX_SAMPLE_TIME:
         raise ParameterError(name, raw, allowed)
     return v

@@ -13,6 +13,7 @@ from typing import Any, Mapping
 from flexrail.errors import ParameterError
 from flexrail.params.load import load_parameters
 from flexrail.params.presets import track_spectra
+from flexrail.params.toml_file import loads_limited
 from flexrail.params.schema import (VEHICLE_SCHEMA, _TRACK, _VEHICLE, Parameters, _check_int)
 
 # `flexrail sweep SPEC.toml` (README, "Operating envelope"): a grid of axes, optional Monte
@@ -225,7 +226,7 @@ def _distribution(name: str, raw: Any) -> Distribution:
 
 def _read_spec(path: Path) -> dict[str, Any]:
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        return loads_limited(path.read_text(encoding="utf-8"), str(path))
     except (FileNotFoundError, IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
         raise ParameterError("SPEC", str(path), f"must be a readable UTF-8 TOML file "
                              f"({type(exc).__name__})") from None

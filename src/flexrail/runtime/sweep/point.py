@@ -38,7 +38,8 @@ from flexrail.params import (FULL_PAYLOAD_KG, Parameters, SweepSpec, load_parame
                              sweep_point_parameters)
 from flexrail.runtime.plant.exact import LinearController, Vehicle, exact_rms
 
-__all__ = ["TARGETS", "CASES", "COMFORT", "SweepContext", "plan_points", "load_controller_json",
+__all__ = ["TARGETS", "CASES", "COMFORT", "SweepContext", "plan_points", "PointSet",
+           "load_controller_json",
            "with_actuator_lag", "with_comfort_outputs", "actuator_margins", "target_margins",
            "evaluate_point", "make_context", "columns"]
 
@@ -68,17 +69,52 @@ def plan_points(spec: SweepSpec) -> list[dict[str, Any]]:
     Draws: ``lhs`` (scipy.stats.qmc.LatinHypercube) or ``iid`` (numpy's default generator),
     seeded; a uniform u in (0, 1) goes through the inverse CDF of the distribution
     truncated to the allowed range, :math:`x = F^{-1}(F(lo) + u(F(hi) - F(lo)))`.
+    A list of dicts: for a big sweep use :class:`PointSet`, which makes a point when asked.
     """
-    import itertools
-    grid = [dict(zip([n for n, _ in spec.axes], combo))
-            for combo in itertools.product(*(v for _, v in spec.axes))]
-    if not spec.n_random:
-        return grid
-    draws = _random_draws(spec)
-    return [{**g, **d} for g in grid for d in draws]
+    return list(PointSet(spec))
 
 
-def _random_draws(spec: SweepSpec) -> list[dict[str, float]]:
+class PointSet(Sequence):
+    """The points of :func:`plan_points`, made on demand from their index (a grid index in
+    mixed radix, last axis fastest, and a draw): ten million points cost the draws' array
+    (8 bytes per draw and random parameter), not ten million dicts."""
+
+    def __init__(self, spec: SweepSpec) -> None:
+        self.spec = spec
+        self._names = [n for n, _ in spec.axes]
+        self._values = [v for _, v in spec.axes]
+        self._draws: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return self.spec.n_points
+
+    @property
+    def draws(self) -> np.ndarray:
+        """(n_random, number of random parameters), made once, when first needed."""
+        if self._draws is None:
+            self._draws = _random_draws(self.spec)
+        return self._draws
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        i = int(i)
+        if not 0 <= i < len(self):
+            raise IndexError(i)
+        nr = self.spec.n_random
+        g, k = divmod(i, nr) if nr else (i, 0)
+        picks = []
+        for values in reversed(self._values):
+            g, r = divmod(g, len(values))
+            picks.append(values[r])
+        point: dict[str, Any] = dict(zip(self._names, reversed(picks)))
+        if nr:
+            row = self.draws[k]
+            point.update({d.name: float(row[j]) for j, d in enumerate(self.spec.distributions)})
+        return point
+
+
+def _random_draws(spec: SweepSpec) -> np.ndarray:
     import scipy.stats
     d = len(spec.distributions)
     if spec.method == "lhs":
@@ -86,29 +122,26 @@ def _random_draws(spec: SweepSpec) -> list[dict[str, float]]:
         U = qmc.LatinHypercube(d=d, seed=np.random.default_rng(spec.seed)).random(spec.n_random)
     else:
         U = np.random.default_rng(spec.seed).random((spec.n_random, d))
-    cols = []
-    for j, dist in enumerate(spec.distributions):
+    for j, dist in enumerate(spec.distributions):      # in place: one (n, d) array
         a, b = dist.args
         if dist.kind == "uniform":
-            x = a + (b - a) * U[:, j]
+            U[:, j] = a + (b - a) * U[:, j]
+            continue
+        if dist.kind == "normal":
+            law, lo, hi = scipy.stats.norm(a, b), dist.low, dist.high
         else:
-            if dist.kind == "normal":
-                law, lo, hi = scipy.stats.norm(a, b), dist.low, dist.high
-            else:
-                law, lo, hi = scipy.stats.norm(math.log(a), b), math.log(max(dist.low, 1e-300)), \
-                    math.log(dist.high)
-            Flo, Fhi = law.cdf(lo), law.cdf(hi)
-            if not Fhi > Flo:
-                raise ParameterError(f"random.{dist.name}", dist.kind, "puts no probability "
-                                     "inside the allowed range")
-            x = law.ppf(Flo + U[:, j] * (Fhi - Flo))
-            if dist.kind == "lognormal":
-                x = np.exp(x)
-            # the open lower bound of the schema: never exactly on it
-            x = np.clip(x, np.nextafter(dist.low, np.inf), dist.high)
-        cols.append(x)
-    return [{dist.name: float(cols[j][i]) for j, dist in enumerate(spec.distributions)}
-            for i in range(spec.n_random)]
+            law, lo, hi = scipy.stats.norm(math.log(a), b), math.log(max(dist.low, 1e-300)), \
+                math.log(dist.high)
+        Flo, Fhi = law.cdf(lo), law.cdf(hi)
+        if not Fhi > Flo:
+            raise ParameterError(f"random.{dist.name}", dist.kind, "puts no probability "
+                                 "inside the allowed range")
+        x = law.ppf(Flo + U[:, j] * (Fhi - Flo))
+        if dist.kind == "lognormal":
+            x = np.exp(x)
+        # the open lower bound of the schema: never exactly on it
+        U[:, j] = np.clip(x, np.nextafter(dist.low, np.inf), dist.high)
+    return U
 
 
 # ---------------------------------------------------------------- controllers
