@@ -175,7 +175,8 @@ def test_a_bad_spec_gives_one_line_and_exit_2_before_any_work(tmp_path, capsys, 
     spec = _spec(tmp_path, text)
     out = tmp_path / "out"
     assert main(["sweep", str(spec), "--out", str(out), "--no-progress"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    err = [line for line in capsys.readouterr().err.strip().splitlines()
+           if not line.startswith("... ")]         # the plan, before the points are checked
     assert len(err) == 1 and needle in err[0] and "Traceback" not in err[0], err
     assert not out.exists()
 
@@ -185,7 +186,8 @@ def test_a_controller_file_that_is_not_flexrail_controller_1_is_refused(tmp_path
     spec = _spec(tmp_path, '[compute]\nfixed = "c.json"\n')
     assert main(["sweep", str(spec), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert "flexrail-controller/1" in err and len(err.strip().splitlines()) == 1
+    said = [line for line in err.strip().splitlines() if not line.startswith("... ")]
+    assert "flexrail-controller/1" in err and len(said) == 1
 
 
 def test_a_controller_file_gives_the_same_figures_as_the_same_controller(tmp_path):

@@ -372,36 +372,59 @@ def _sweep_parser(sub) -> None:
     sw.add_argument("--out", default="sweep", metavar="DIR",
                     help="results folder (default: ./sweep)")
     sw.add_argument("--resume", action="store_true",
-                    help="finish an interrupted sweep in DIR, skipping its finished points")
+                    help="finish an interrupted sweep in DIR, skipping its finished points "
+                         "(every part verified first; a damaged one is recomputed)")
+    sw.add_argument("--strict-resume", action="store_true",
+                    help="with --resume: refuse, writing nothing, if any part or the fixed "
+                         "controller fails verification")
     sw.add_argument("--model", metavar="DIR", help="model folder (default: built-in)")
     sw.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def cmd_sweep(args) -> int:
-    from flexrail.params import load_sweep_spec
+    from flexrail.errors import OptionError
+    from flexrail.params import check_dask_address, load_sweep_spec
+    for opt, v in (("--jobs", args.jobs), ("--workers", args.workers)):
+        if v is not None and v < 1:
+            raise OptionError(opt, v, "must be an integer >= 1")
+    if args.strict_resume and not args.resume:
+        raise OptionError("--strict-resume", True, "goes with --resume")
+    if args.dask is not None:
+        check_dask_address(args.dask)
     spec = load_sweep_spec(args.spec)
-    from flexrail.runtime.sweep.run import plan, run_sweep
-    if args.jobs is not None and args.jobs < 1:
-        from flexrail.errors import OptionError
-        raise OptionError("--jobs", args.jobs, "must be an integer >= 1")
+    from flexrail.runtime.sweep.run import _cpu_count, estimate, plan, run_sweep
     if args.dask is not None:
         from flexrail.runtime.sweep.run import DASK_HINT
         try:
             import distributed  # noqa: F401
         except ImportError:
             raise FlexrailError(DASK_HINT) from None
+    workers = args.jobs or args.workers or _cpu_count()
+    chunks, seconds = estimate(spec, workers)
+    on = (f"{workers} workers" if args.dask is None or args.dask == "local"
+          else f"{workers} workers if the cluster has as many")
+    _progress(f"plan: {spec.n_points} points in about {chunks} chunks, about "
+              f"{_duration(seconds)} on {on} (spec hash {spec.hash})")
     p = plan(spec, args.model)
-    _progress(f"{len(p.points)} points ({p.context.fixed_label}), spec hash {spec.hash}")
+    _progress(f"fixed controller: {p.context.fixed_label}")
     res = run_sweep(p, args.out, jobs=args.jobs or args.workers, dask=args.dask,
                     resume=args.resume, progress=not args.no_progress,
-                    write_figures=not args.no_figures, log=_progress)
+                    write_figures=not args.no_figures, strict_resume=args.strict_resume,
+                    log=_progress, warn=lambda s: _error(f"warning: {s}"))
     from flexrail.runtime.sweep.run import summary
     print(summary(p, res.rows))
     rate = res.computed / res.seconds if res.seconds > 0 else math.inf
     print(f"{res.computed} points computed, {res.skipped} already done; "
           f"{res.seconds:.1f} s ({rate:.1f} points/s, {res.engine}); results in {args.out}/")
     return 0
+
+
+def _duration(seconds: float) -> str:
+    for unit, size in (("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if seconds >= 2 * size:
+            return f"{seconds / size:.1f} {unit}"
+    return f"{seconds:.0f} s"
 
 
 COMMANDS = {"generate": cmd_generate, "run": cmd_run, "tune": cmd_tune,

@@ -28,6 +28,7 @@ from flexrail.params.schema import (DEFAULT_MEASUREMENTS, MAX_MODES, MAX_PADE_OR
                                     _check_vehicle, check_symbol_values, parse_sample_time)
 from flexrail.params.sweep import (FULL_PAYLOAD_KG, MAX_SWEEP_POINTS, SWEEP_DISTRIBUTIONS,
                                    SWEEP_EXTRA_AXES, SWEEP_METHODS, Distribution, SweepSpec,
+                                   check_dask_address,
                                    load_sweep_spec, sweep_point_parameters)
 
 __all__ = [
@@ -53,4 +54,5 @@ __all__ = [
     "SweepSpec",
     "load_sweep_spec",
     "sweep_point_parameters",
+    "check_dask_address",
 ]

@@ -362,6 +362,30 @@ def load_sweep_spec(path: str | Path) -> SweepSpec:
                      flags["passive"], fixed, flags["redesigned"], tuple(map_axes), document)
 
 
+_DASK_SCHEMES = ("tcp", "tls")
+
+
+def check_dask_address(address: str) -> str:
+    """``--dask``: ``local``, ``HOST:PORT`` or ``tcp://HOST:PORT`` (``tls://`` too, where
+    Dask's configuration holds the TLS settings: the engine checks that); else one line."""
+    import re
+    allowed = ("must be 'local', HOST:PORT or tcp://HOST:PORT (tls://HOST:PORT with Dask's "
+               "TLS settings configured)")
+    if address == "local":
+        return address
+    m = re.fullmatch(r"(?:([A-Za-z][A-Za-z0-9+.-]*)://)?([^\s/:]+|\[[0-9A-Fa-f:.]+\])"
+                     r"(?::(\d{1,5}))?/?", address)
+    if m is None:
+        raise ParameterError("--dask", address, allowed)
+    scheme = (m.group(1) or "tcp").lower()
+    if scheme not in _DASK_SCHEMES:
+        raise ParameterError("--dask", address, f"the scheme {scheme}:// is not one flexrail "
+                             f"can use; {allowed}")
+    if m.group(3) is not None and not 0 < int(m.group(3)) < 65536:
+        raise ParameterError("--dask", address, f"the port must be in 1..65535; {allowed}")
+    return address
+
+
 def sweep_point_parameters(spec: SweepSpec, point: Mapping[str, Any]) -> Parameters:
     """The parameter set of one sweep point (``payload`` applied, the actuator bandwidth
     left to the runtime): the base, then each swept value as a ``NAME=VALUE`` override."""

@@ -10,16 +10,25 @@ byte-identical.
 
 Files, all through :func:`flexrail.emit.write` (the one disk writer), under DIR:
 ``sweep.json`` (the spec, its hash, what the columns mean),
-``parts/<k>/points-<first>-<last>.csv`` (one per finished chunk, written once and
-atomically: a killed sweep loses no finished chunk; folder k holds points from 1000 k),
-then ``results.csv`` (every part, in point order), ``results.parquet`` (with pyarrow),
-``summary.txt`` and ``figures/*.png``.
+``fixed-controller.json`` (the fixed controller, designed once), ``parts/<k>/points-
+<first>-<last>.csv`` (one per finished chunk, written once and atomically: a killed sweep
+loses no finished chunk; folder k holds points from 1000 k), then ``results.csv`` (every
+verified part, in point order), ``results.parquet`` (with pyarrow), ``summary.txt`` and
+``figures/*.png``.
+
+A part starts with one line that binds its rows to the sweep: ``# flexrail-sweep-part/1
+spec <spec hash> fixed <hash of the fixed controller's numbers> points <first>-<last> rows
+<n> sha256 <digest>``, the digest over that line and the rows, written in the same atomic
+write as the rows.  ``--resume`` verifies every part and ``fixed-controller.json`` (its
+design hash over its numbers) before it uses any: a damaged, truncated, empty, foreign,
+renumbered or non-UTF-8 part is named in one line and recomputed (its file replaced), or,
+with ``strict``, the sweep is refused and nothing is written.  A damaged fixed controller
+is designed again; the parts computed with other numbers than the new design's fail their
+binding and are recomputed with it.
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import os
@@ -32,15 +41,18 @@ from typing import Any
 
 from flexrail.errors import FlexrailError, ParameterError
 from flexrail.params import SweepSpec, sweep_point_parameters
-from flexrail.runtime.sweep.point import (TARGETS, SweepContext, columns, describe, evaluate_point,
-                                          make_context, plan_points)
+from flexrail.runtime.sweep.engines import DASK_HINT, WorkerDied, dask_engine, pool_engine
+from flexrail.runtime.sweep.parts import (FIXED_FILE, PART_FORMAT, Unverified, controller_hash,
+                                          fixed_document, format_value, parse_rows, part_name,
+                                          render_part, render_table, verified_parts,
+                                          verify_fixed)
+from flexrail.runtime.sweep.point import (TARGETS, PointSet, SweepContext, columns, describe,
+                                          evaluate_point, make_context)
 
 __all__ = ["SweepPlan", "plan", "run_chunk", "run_sweep", "format_value", "parse_rows",
-           "render_table", "summary", "SweepOutcome", "DASK_HINT"]
+           "render_table", "summary", "SweepOutcome", "DASK_HINT", "estimate", "PART_FORMAT"]
 
 FORMAT = "flexrail-sweep/1"
-DASK_HINT = ('the Dask engine needs the sweep extra: pip install "flexrail[sweep]" (in a '
-             'checkout: pip install ".[sweep]")')
 # threads per worker for the numerical libraries (set before a worker imports numpy):
 # one, so that no result depends on how a BLAS call was split
 _SINGLE_THREAD = {k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
@@ -48,6 +60,10 @@ _SINGLE_THREAD = {k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
 # a chunk should take about this long, so that the per-task overhead of the engine (~1 ms
 # for the pool, ~10 ms for Dask) stays far below 10 % of the compute
 TARGET_CHUNK_SECONDS = 1.0
+# a sweep of at most this many points has every point validated before any work (about
+# 0.2 ms each); a bigger one has each chunk's points validated by its worker first
+UPFRONT_POINTS = 5000
+IN_FLIGHT_PER_WORKER = 3      # chunks submitted ahead of the workers: bounded memory
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,7 +71,7 @@ class SweepPlan:
     """Every point, the columns and the context, checked before any work."""
 
     spec: SweepSpec
-    points: list[dict[str, Any]]
+    points: PointSet
     columns: list[str]
     context: SweepContext
     model_hash: str
@@ -69,16 +85,19 @@ class SweepPlan:
 
 
 def plan(spec: SweepSpec, model_dir: str | None = None) -> SweepPlan:
-    """Plan the sweep: every point's parameter set is validated here (a bad value stops
-    the sweep before any work, naming the point), then the fixed controller is made."""
+    """Plan the sweep: the points (made on demand, :class:`PointSet`), each one's parameter
+    set validated here when there are at most :data:`UPFRONT_POINTS` (a bad value stops
+    the sweep before any work, naming the point; a bigger sweep validates each chunk in its
+    worker, :func:`run_chunk`), then the fixed controller is made."""
     from flexrail.runtime.sweep.point import _model
-    points = plan_points(spec)
-    for i, p in enumerate(points):
-        try:
-            sweep_point_parameters(spec, p)
-        except ParameterError as exc:
-            raise ParameterError(f"{exc.name} (sweep point {i}: {_fmt_point(p)})", exc.value,
-                                 exc.allowed) from None
+    points = PointSet(spec)
+    if len(points) <= UPFRONT_POINTS:
+        for i, p in enumerate(points):
+            try:
+                sweep_point_parameters(spec, p)
+            except ParameterError as exc:
+                raise ParameterError(f"{exc.name} (sweep point {i}: {_fmt_point(p)})",
+                                     exc.value, exc.allowed) from None
     model = _model(model_dir)
     ctx = make_context(spec, model_dir)
     perf = tuple(model.document["outputs"]["C2"])
@@ -92,69 +111,15 @@ def _fmt_point(p: Mapping[str, Any]) -> str:
 
 def run_chunk(ctx: SweepContext, items: Sequence[tuple[int, Mapping[str, Any]]]
               ) -> list[dict[str, Any]]:
-    """Evaluate a chunk of (index, point) in a worker; rows in the chunk's order."""
-    return [evaluate_point(ctx, i, p) for i, p in items]
-
-
-def format_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return str(int(v))
-    if isinstance(v, float):
-        return repr(v)
-    return str(v)
-
-
-def render_table(cols: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(cols)
-    for r in rows:
-        w.writerow([format_value(r.get(c, math.nan)) for c in cols])
-    return buf.getvalue()
-
-
-def parse_rows(text: str, cols: Sequence[str], source: str) -> list[dict[str, Any]]:
-    """Rows of a part file (our own format); a part with other columns is refused."""
-    reader = csv.reader(io.StringIO(text))
-    head = next(reader, None)
-    if head != list(cols):
-        raise FlexrailError(f"{source}: its columns are not this sweep's; use another --out")
-    out = []
-    for rec in reader:
-        row: dict[str, Any] = {}
-        for c, s in zip(cols, rec):
-            # the inverse of format_value: repr of a float always has '.', 'e', 'inf'
-            # or 'nan', an int (point, meets_targets) never
-            try:
-                row[c] = int(s)
-            except ValueError:
-                try:
-                    row[c] = float(s)
-                except ValueError:
-                    row[c] = s
-        out.append(row)
-    return out
-
-
-def _part_name(first: int, last: int) -> tuple[str, str]:
-    """(folder, file) of a chunk's part: folders of 1000 points, so that a writer that
-    stages a whole folder (emit.write) copies a few dozen files, not every part."""
-    return f"parts/{first // 1000:05d}", f"points-{first:08d}-{last:08d}.csv"
-
-
-def _read_done(out: Path, cols: Sequence[str]) -> dict[int, dict[str, Any]]:
-    done: dict[int, dict[str, Any]] = {}
-    parts = out / "parts"
-    if not parts.is_dir():
-        return done
-    for f in sorted(parts.glob("*/points-*.csv")):
+    """Evaluate a chunk of (index, point) in a worker; rows in the chunk's order.  Every
+    point of the chunk is validated first; an invalid one is a FlexrailError (a plain
+    message: it crosses the process boundary) naming its index and parameters."""
+    for i, p in items:
         try:
-            text = f.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise FlexrailError(f"{f}: cannot be read ({exc.strerror})") from None
-        for row in parse_rows(text, cols, str(f)):
-            done[row["point"]] = row
-    return done
+            sweep_point_parameters(ctx.spec, p)
+        except ParameterError as exc:
+            raise FlexrailError(f"sweep point {i} ({_fmt_point(p)}): {exc}") from None
+    return [evaluate_point(ctx, i, p) for i, p in items]
 
 
 def _seconds_per_point(spec: SweepSpec) -> float:
@@ -163,14 +128,25 @@ def _seconds_per_point(spec: SweepSpec) -> float:
     return 0.01 + 0.045 * (spec.fixed is not None) + 0.15 * spec.redesigned
 
 
-def _chunks(todo: list[int], workers: int, seconds_per_point: float) -> list[list[int]]:
+def _chunk_size(n_todo: int, workers: int, seconds_per_point: float) -> int:
     """Chunks of about TARGET_CHUNK_SECONDS each, at least 4 per worker when the sweep
     is long enough (load balance at the end), at most 256 points."""
-    if not todo:
-        return []
     size = max(1, int(TARGET_CHUNK_SECONDS / max(seconds_per_point, 1e-4)))
-    size = min(size, 256, max(1, math.ceil(len(todo) / (4 * workers))))
+    return min(size, 256, max(1, math.ceil(n_todo / (4 * workers))))
+
+
+def _chunks(todo: Sequence[int], workers: int, seconds_per_point: float) -> list:
+    if not len(todo):
+        return []
+    size = _chunk_size(len(todo), workers, seconds_per_point)
     return [todo[i:i + size] for i in range(0, len(todo), size)]
+
+
+def estimate(spec: SweepSpec, workers: int) -> tuple[int, float]:
+    """(chunks, seconds) of a fresh sweep on ``workers`` workers: the plan, from the counts
+    alone (no point is made)."""
+    n, per = spec.n_points, _seconds_per_point(spec)
+    return math.ceil(n / _chunk_size(n, workers, per)), n * per / max(workers, 1)
 
 
 class _Progress:
@@ -217,62 +193,6 @@ class SweepOutcome:
     files: list[str]
 
 
-def _engine_pool(jobs: int):
-    import concurrent.futures
-    import multiprocessing
-    # spawn: a fresh interpreter that reads the one-thread settings when numpy loads
-    ex = concurrent.futures.ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context(
-        "spawn"))
-
-    def submit(ctx, items):
-        return ex.submit(run_chunk, ctx, items)
-
-    def completed(futures):
-        return concurrent.futures.as_completed(futures)
-
-    def close():
-        # after an error or Ctrl-C the chunks not started are dropped, not run
-        ex.shutdown(wait=True, cancel_futures=True)
-
-    return submit, completed, close, f"local process pool, {jobs} workers", jobs
-
-
-def _engine_dask(address: str, jobs: int):
-    try:
-        from distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise FlexrailError(DASK_HINT) from None
-    if address == "local":
-        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
-        client = Client(cluster)
-        name = f"Dask LocalCluster, {jobs} workers"
-    else:
-        try:
-            client = Client(address, timeout="20s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise FlexrailError(f"--dask {address}: cannot connect ({exc})") from None
-        cluster = None
-        name = f"Dask cluster at {address}"
-
-    def submit(ctx, items):
-        return client.submit(run_chunk, ctx, items, pure=False)
-
-    def completed(futures):
-        return as_completed(futures)
-
-    def close():
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-    try:
-        workers = max(1, sum(client.nthreads().values()))
-    except Exception:  # noqa: BLE001 - a scheduler that cannot say: assume one per core here
-        workers = jobs
-    return submit, completed, close, name, workers
-
-
 def _cpu_count() -> int:
     try:
         return len(os.sched_getaffinity(0))
@@ -280,39 +200,63 @@ def _cpu_count() -> int:
         return os.cpu_count() or 1
 
 
-FIXED_FILE = "fixed-controller.json"     # the sweep's fixed controller, as designed once
-
-
-def _fixed_document(ctrl) -> str:
-    from flexrail.runtime.control.controller_file import controller_document
-    doc = controller_document(ctrl, None, {"model": ctrl.name, "role": "the sweep's fixed "
-                                           "controller, designed once at the base point"})
-    return json.dumps(doc, indent=1, sort_keys=True, allow_nan=False) + "\n"
-
-
-def _with_fixed_of(out: Path, p: SweepPlan, resume: bool) -> SweepPlan:
+def _with_fixed_of(out: Path, p: SweepPlan, resume: bool) -> tuple[SweepPlan, str | None]:
     """On --resume, the fixed controller the interrupted sweep used (its bits, from
-    ``fixed-controller.json``), not one designed again in this process: a design is
-    reproducible to ~1e-13, a table only to its last bit."""
+    ``fixed-controller.json``, verified), not one designed again in this process: a design
+    is reproducible to ~1e-13, a table only to its last bit.  Returns the plan and, if the
+    file fails verification, why (the plan then keeps the controller designed now)."""
     path = out / FIXED_FILE
-    if not (resume and p.spec.fixed == "default" and path.exists()):
-        return p
+    if not (resume and p.spec.fixed == "default" and (path.exists() or path.is_symlink())):
+        return p, None
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise FlexrailError(f"{path}: cannot be read ({exc.strerror})") from None
+    try:
+        fixed = verify_fixed(data, str(path), p.context.fixed.sensors,
+                             p.context.fixed.actuators)
+    except Unverified as exc:
+        return p, str(exc)
     from dataclasses import replace
+    return replace(p, context=replace(p.context, fixed=fixed)), None
 
-    from flexrail.runtime.sweep.point import load_controller_json
-    fixed = load_controller_json(path)
-    if (fixed.sensors, fixed.actuators) != (p.context.fixed.sensors, p.context.fixed.actuators):
-        raise FlexrailError(f"{path}: its sensors or actuators are not this sweep's; use "
-                            f"another --out")
-    return replace(p, context=replace(p.context, fixed=fixed))
+
+def _problems_line(out: Path, fixed_problem: str | None, bad, strict: bool) -> str:
+    """One line naming what failed verification, and what happens to it."""
+    named = []
+    if fixed_problem:
+        named.append(f"{FIXED_FILE} ({fixed_problem})")
+    named += [f"{b.path.relative_to(out)} ({b.reason})" for b in bad]
+    shown = ", ".join(named[:4]) + (f" and {len(named) - 4} more" if len(named) > 4 else "")
+    what = ("refused (--strict-resume): nothing was used or written; run without "
+            "--strict-resume to recompute them, or choose another --out") if strict else (
+        "not used: " + ("the fixed controller is designed again and every point computed "
+                        "with another one is recomputed; " if fixed_problem else "")
+        + "their points are recomputed and the parts replaced")
+    return f"--resume in {out}: {len(named)} file(s) failed verification: {shown}; {what}"
+
+
+def _forced_chunks(bad, done, n_points: int) -> list[tuple[tuple[int, int], list[int]]]:
+    """Chunks that replace the failed parts: each one's range, under its own name."""
+    out = []
+    for b in bad:
+        if b.span is None or b.span[0] >= n_points:
+            continue
+        first, last = b.span[0], min(b.span[1], n_points - 1)
+        if first > last:
+            continue
+        out.append((b.span, [i for i in range(first, last + 1) if i not in done]))
+    return out
 
 
 def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
               dask: str | None = None, resume: bool = False, progress: bool = True,
-              write_figures: bool = True,
-              log: Callable[[str], None] = lambda s: None) -> SweepOutcome:
+              write_figures: bool = True, strict_resume: bool = False,
+              log: Callable[[str], None] = lambda s: None,
+              warn: Callable[[str], None] | None = None) -> SweepOutcome:
     """Run the planned sweep into ``out`` and return every row in point order."""
     from flexrail.emit.writer import write   # the one disk writer (DESIGN.md "Writing files")
+    warn = warn or log
     out = Path(out)
     jobs = jobs or _cpu_count()
     if jobs < 1:
@@ -327,51 +271,78 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
         if not resume:
             raise FlexrailError(f"{out} already holds a sweep; pass --resume to finish it or "
                                 f"choose another --out")
-        if old.get("spec_hash") != p.spec.hash or old.get("model_content_hash") != p.model_hash:
+        if not isinstance(old, dict) or old.get("spec_hash") != p.spec.hash or \
+                old.get("model_content_hash") != p.model_hash:
             raise FlexrailError(f"{out} holds the sweep of another spec or model (hash "
-                                f"{old.get('spec_hash')}, this one {p.spec.hash}); use "
-                                f"another --out")
+                                f"{old.get('spec_hash') if isinstance(old, dict) else None}, "
+                                f"this one {p.spec.hash}); use another --out")
     if dask is not None:
         try:
             import distributed  # noqa: F401
         except ImportError:
             raise FlexrailError(DASK_HINT) from None
-    p = _with_fixed_of(out, p, resume)
+    p, fixed_problem = _with_fixed_of(out, p, resume)
+    n = len(p.points)
+    fixed_hash = controller_hash(p.context.fixed)
+    done, bad = (verified_parts(out, p.columns, p.spec.hash, fixed_hash, n) if resume
+                 else ({}, []))
+    if fixed_problem or bad:
+        line = _problems_line(out, fixed_problem, bad, strict_resume)
+        if strict_resume:
+            raise FlexrailError(line)
+        warn(line)
     files = {"sweep.json": header_text}
-    if p.context.fixed is not None and p.spec.fixed == "default":
-        files[FIXED_FILE] = _fixed_document(p.context.fixed)
+    if p.context.fixed is not None and p.spec.fixed == "default" and (
+            not resume or fixed_problem or not (out / FIXED_FILE).exists()):
+        files[FIXED_FILE] = fixed_document(p.context.fixed)
     write(files, out)
-    done = _read_done(out, p.columns) if resume else {}
-    todo = [i for i in range(len(p.points)) if i not in done]
+    forced = _forced_chunks(bad, done, n)
+    for span, c in forced:     # a failed part whose points are all verified elsewhere
+        rows = [done[i] for i in range(span[0], min(span[1], n - 1) + 1) if i in done]
+        if not c and rows:
+            folder, name = part_name(*span)
+            write({name: render_part(p.columns, rows, p.spec.hash, fixed_hash, *span)},
+                  out / folder)
     t0 = time.perf_counter()
     computed = 0
-    if todo:
+    n_todo = n - len(done)
+    engine_name = "none (every point was done)"
+    if n_todo:
+        import numpy as np
+        have = np.zeros(n, dtype=bool)
+        have[list(done)] = True
+        have[[i for _, c in forced for i in c]] = True
+        todo = np.flatnonzero(~have)
         for k, v in _SINGLE_THREAD.items():
             os.environ.setdefault(k, v)
-        per_point = _seconds_per_point(p.spec)
-        submit, completed, close, engine, workers = (
-            _engine_dask(dask, jobs) if dask is not None else _engine_pool(jobs))
-        bar = _Progress(len(p.points), len(done), progress)
-        chunks = _chunks(todo, workers, per_point)
-        log(f"{engine}; {len(todo)} points in {len(chunks)} chunks")
+        engine = dask_engine(dask, jobs) if dask is not None else pool_engine(jobs)
+        engine_name = engine.name
+        chunks = [(span, c) for span, c in forced if c] + [
+            (None, c) for c in _chunks(todo, engine.workers, _seconds_per_point(p.spec))]
+        log(f"{engine.name}; {n_todo} points in {len(chunks)} chunks")
+        bar = _Progress(n, len(done), progress)
+        finished = 0
+
+        def keep(span, rows):
+            nonlocal computed, finished
+            first, last = span if span is not None else (rows[0]["point"], rows[-1]["point"])
+            folder, name = part_name(first, last)
+            write({name: render_part(p.columns, rows, p.spec.hash, fixed_hash, first, last)},
+                  out / folder)
+            for r in rows:
+                done[r["point"]] = r
+            computed += len(rows)
+            finished += 1
+            bar.update(len(rows))
+        abort = True
         try:
-            futures = {submit(p.context, [(i, p.points[i]) for i in c]): c for c in chunks}
-            for fut in completed(list(futures)):
-                rows = fut.result()
-                c = futures[fut]
-                folder, name = _part_name(c[0], c[-1])
-                write({name: render_table(p.columns, rows)}, out / folder)
-                for r in rows:
-                    done[r["point"]] = r
-                computed += len(rows)
-                bar.update(len(rows))
+            _run_chunks(engine, p, chunks, keep, out, lambda: finished)
+            abort = False
         finally:
             bar.close()
-            close()
-    else:
-        engine = "none (every point was done)"
+            engine.close(abort)
     seconds = time.perf_counter() - t0
-    rows = [done[i] for i in range(len(p.points))]
+    rows = [done[i] for i in range(n)]
     files = {"results.csv": render_table(p.columns, rows),
              "summary.txt": summary(p, rows) + "\n"}
     parquet = _parquet(p.columns, rows)
@@ -381,8 +352,43 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
         from flexrail.runtime.sweep.figures import render_sweep_figures
         files.update({f"figures/{k}": v for k, v in render_sweep_figures(p, rows).items()})
     written = write(files, out)
-    return SweepOutcome(rows, computed, len(p.points) - computed, seconds, engine,
+    return SweepOutcome(rows, computed, n - computed, seconds, engine_name,
                         [str(f) for f in written])
+
+
+def _run_chunks(engine, p: SweepPlan, chunks, keep, out: Path, finished) -> None:
+    """Submit the chunks a few per worker ahead (memory stays bounded however many there
+    are), keep each as it finishes; a dead worker is one line naming its chunk."""
+    window = max(2, IN_FLIGHT_PER_WORKER * engine.workers)
+    pending: dict[Any, tuple] = {}
+    it = iter(chunks)
+
+    def fill():
+        while len(pending) < window:
+            nxt = next(it, None)
+            if nxt is None:
+                return
+            span, c = nxt
+            items = [(int(i), p.points[int(i)]) for i in c]
+            pending[engine.submit(run_chunk, (p.context, items))] = (span, c)
+    fill()
+    while pending:
+        for fut in engine.wait_any(pending):
+            span, c = pending.pop(fut)
+            try:
+                rows = engine.result(fut)
+            except WorkerDied as exc:
+                for other in [f for f in pending if f.done()]:   # finished: keep them
+                    try:
+                        keep(*pending[other][:1], engine.result(other))
+                    except FlexrailError:
+                        pass
+                raise WorkerDied(f"{exc} while computing the chunk of points {int(c[0])}-"
+                                 f"{int(c[-1])} (killed, or out of memory); the "
+                                 f"{finished()} finished chunks are kept in {out}/parts: "
+                                 f"finish with --resume") from None
+            keep(span, rows)
+        fill()
 
 
 def _parquet(cols: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> bytes | None:
