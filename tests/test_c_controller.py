@@ -709,7 +709,7 @@ def test_export_controller_writes_the_files(tmp_path, capsys):
     for name in ("flexrail_lqg.h", "flexrail_lqg.c"):   # the same bytes as `generate` writes
         assert (out / name).read_text(encoding="utf-8") == c_files()[name]
     assert main(["export-controller", "--dt", "0.002", "--set", "lqg.R1=1e-8",
-                 "--out", str(out)]) == 0
+                 "--out", str(out), "--force"]) == 0
     h = (out / "flexrail_lqg.h").read_text()
     assert "#define FLEXRAIL_LQG_DT 0.002 " in h and emitted().design_hash not in h
     assert "u1 1e-08" in h
@@ -722,7 +722,7 @@ def test_export_controller_bad_dt_is_one_line_and_exit_2(dt, tmp_path, capsys):
     assert main(["export-controller", f"--dt={dt}", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("flexrail: error: parameter '--dt'"), err
-    assert "(0, 0.1]" in err and not out.exists()
+    assert "[1e-06, 0.1]" in err and not out.exists()
 
 
 def test_export_controller_at_20_ms_is_designed_in_discrete_time(tmp_path, capsys):
@@ -734,7 +734,9 @@ def test_export_controller_at_20_ms_is_designed_in_discrete_time(tmp_path, capsy
     sampled = discretise_controller(lqg, 0.02, model_content_hash=model.content_hash)
     assert sampled_data_loop(plant, sampled).spectral_radius > 1.0
     out = tmp_path / "ctl"
-    assert main(["export-controller", "--dt", "0.02", "--out", str(out)]) == 0
+    assert main(["export-controller", "--dt", "0.02", "--out", str(out)]) == 2
+    assert "refused" in capsys.readouterr().err and not out.exists()   # (issue 19)
+    assert main(["export-controller", "--dt", "0.02", "--out", str(out), "--force"]) == 0
     text = capsys.readouterr().out
     rho = float(text.split("spectral radius ")[1].split(";")[0])
     assert rho < 1.0 and (out / "flexrail_lqg.h").exists()

@@ -255,3 +255,24 @@ def test_the_cost_of_the_pade_delays_quoted_is_what_track_report_prints():
     phase = re.search(r"^ \*    2\s+(\S+)\s+(\S+)\s+(\S+)$", out.stdout, re.M).groups()
     assert (f"approximant is {abs(float(phase[0])):.1f}° off" in README
             and f"but {abs(float(phase[1])):.0f}° and {abs(float(phase[2])):.0f}°" in README)
+
+
+def test_the_refusals_the_readme_promises_are_made(tmp_path):
+    """"from 2 ms on ... `export-controller` refuses (one line, exit 2, nothing written;
+    `--force` writes it anyway, the warning in the `design` block)", and a shorter one is
+    written: each promise run."""
+    import json
+    m = re.search(r"from (\d+) ms on the discrete controller is itself unstable", README)
+    assert m, "the README's refusal promise moved: update this test with it"
+    dt = f"{int(m.group(1)) / 1000:g}"
+    refused = sh(f"flexrail export-controller --dt {dt} --json r.json --out r", tmp_path)
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1
+    assert "refused" in refused.stderr and not list(tmp_path.iterdir())
+    forced = sh(f"flexrail export-controller --dt {dt} --json r.json --force", tmp_path)
+    assert forced.returncode == 0, forced.stderr
+    assert "warning" in json.loads((tmp_path / "r.json").read_text())["design"]
+    shorter = sh("flexrail export-controller --dt 0.001 --json s.json", tmp_path)
+    assert shorter.returncode == 0 and "warning" not in json.loads(
+        (tmp_path / "s.json").read_text())["design"]
+    assert "`--strict-resume` refuses instead and writes nothing" in README
+    assert "is refused in one line naming the parameter and the step" in README

@@ -400,6 +400,8 @@ def cmd_sweep(args) -> int:
             import distributed  # noqa: F401
         except ImportError:
             raise FlexrailError(DASK_HINT) from None
+        from flexrail.runtime.sweep.engines import check_tls
+        check_tls(args.dask)
     workers = args.jobs or args.workers or _cpu_count()
     chunks, seconds = estimate(spec, workers)
     on = (f"{workers} workers" if args.dask is None or args.dask == "local"

@@ -27,13 +27,16 @@ from flexrail import __version__
 from flexrail.errors import FlexrailError, ParameterError
 from flexrail.params import Parameters
 
-__all__ = ["WHAT", "KINDS", "MAX_STEP", "BUILD_FLAGS", "rk4_error", "integrator",
+__all__ = ["WHAT", "KINDS", "MAX_STEP", "MIN_STEP", "ACCURACY", "BUILD_FLAGS", "rk4_error",
+           "substep", "integrator",
            "fmi_headers", "find_compiler", "build_binary", "fmu_trees", "trees_from_context",
            "export_fmus"]
 
 WHAT = ("vehicle", "complete", "controller")
 KINDS = ("me", "cs", "both")
 MAX_STEP = 1e-4     # s: longest RK4 sub-step of the plant FMUs' Co-Simulation
+MIN_STEP = 1e-7     # s: shortest (1000 sub-steps per 0.1 ms); a stiffer model is refused
+ACCURACY = 1e-6     # the accumulated RK4 error, relative to a mode's amplitude, at most
 BUILD_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall")
 
 
@@ -51,26 +54,95 @@ def rk4_error(A, h: float) -> tuple[float, float, float]:
     both relative to the mode's amplitude (the last is inf if a mode is not damped).
     """
     lam = np.linalg.eigvals(np.asarray(A, dtype=float))
+    return _rk4_error_of(lam, h)
+
+
+def _rk4_error_of(lam: np.ndarray, h: float) -> tuple[float, float, float]:
     z = h * lam
-    R = 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24
-    local = np.abs(R - np.exp(z))
-    rho = np.maximum(np.abs(R), np.abs(np.exp(z)))
-    with np.errstate(divide="ignore"):
-        acc = np.where(rho < 1.0, local / np.maximum(1.0 - rho, 0.0), np.inf)
-    return float(np.abs(lam).max()), float(local.max()), float(acc.max())
+    with np.errstate(over="ignore", invalid="ignore"):
+        R = 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24
+        local = np.abs(R - np.exp(z))
+        rho = np.maximum(np.abs(R), np.abs(np.exp(z)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # a mode that RK4 propagates exactly (a zero eigenvalue) accumulates nothing
+        acc = np.where(local == 0.0, 0.0,
+                       np.where(rho < 1.0, local / np.maximum(1.0 - rho, 0.0), np.inf))
+    return float(np.abs(lam).max()), float(np.nanmax(local)), float(np.nanmax(acc))
 
 
-def integrator(A, max_step: float = MAX_STEP) -> dict:
-    """The Co-Simulation integrator's sub-step and the sentence that states its error."""
+def substep(A, max_step: float = MAX_STEP, accuracy: float = ACCURACY) -> float | None:
+    """The longest sub-step h = max_step / 2^k at which RK4 on ``xdot = A x`` is stable
+    and its accumulated error stays within ``accuracy`` of every mode's amplitude (the
+    bound of :func:`rk4_error`), or None if that needs h < MIN_STEP."""
+    lam = np.linalg.eigvals(np.asarray(A, dtype=float))
+    h = max_step
+    while h >= MIN_STEP:
+        if _rk4_error_of(lam, h)[2] <= accuracy:
+            return h
+        h /= 2.0
+    return None
+
+
+def integrator(A, max_step: float | None = None) -> dict:
+    """The Co-Simulation integrator's sub-step (chosen by :func:`substep` unless given)
+    and the sentence that states its error."""
+    if max_step is None:
+        max_step = substep(A)
+        if max_step is None:
+            raise BuildError(f"the Co-Simulation needs an RK4 sub-step below {MIN_STEP:g} s")
     fastest, local, acc = rk4_error(A, max_step)
     text = (f"classical 4th-order Runge-Kutta with the inputs held over each communication "
-            f"step H, in ceil(H / {max_step:g} s) equal sub-steps; at the exported parameters "
+            f"step H, in ceil(H / {max_step:g} s) equal sub-steps, the sub-step chosen from "
+            f"the fastest mode for an accumulated error within {ACCURACY:g} of a mode's "
+            f"amplitude; at the exported parameters "
             f"(fastest mode {fastest:.4g} rad/s) a sub-step's propagator differs from the "
             f"exact one by at most {local:.2g} of a mode's amplitude")
     if np.isfinite(acc):
         text += f", and the accumulated error stays below {acc:.2g} of it"
     return {"max_step": max_step, "statement": text + ".", "local": local,
             "accumulated": acc, "fastest": fastest}
+
+
+def _needed_step(A) -> float:
+    """The sub-step RK4 would need (for the refusal): found below MIN_STEP by halving."""
+    lam = np.linalg.eigvals(np.asarray(A, dtype=float))
+    h = MIN_STEP
+    while h > 1e-300 and not _rk4_error_of(lam, h)[2] <= ACCURACY:
+        h /= 2.0
+    return h
+
+
+def _stiffening_parameter(params: Parameters, which: str, A) -> str:
+    """The exported parameter whose value makes the model stiff: the one which, put back
+    to the preset's value alone, slows the fastest mode the most (the model evaluated by
+    the runtime at each such set)."""
+    from flexrail.params import default_parameters
+    from flexrail.runtime.model import load_model, systems
+    base = default_parameters()
+    try:
+        model = load_model(None)
+        fastest = float(np.abs(np.linalg.eigvals(np.asarray(A, dtype=float))).max())
+        best, gain = None, 1.0
+        for name, value in params.vehicle.items():
+            if base.vehicle.get(name) == value:
+                continue
+            trial = load_parameters_like(params, name, base.vehicle[name])
+            sys_ = systems(model, trial)
+            A2 = sys_.vehicle["A"] if which == "vehicle" else sys_.combined["A"]
+            f2 = float(np.abs(np.linalg.eigvals(A2)).max())
+            if fastest / f2 > gain:
+                best, gain = name, fastest / f2
+    except FlexrailError:
+        best = None
+    if best is None:
+        return "the exported parameters"
+    return f"{best} = {params.vehicle[best]:g}"
+
+
+def load_parameters_like(params: Parameters, name: str, value: float) -> Parameters:
+    """``params`` with one vehicle parameter replaced (validated as any --set)."""
+    from dataclasses import replace
+    return replace(params, vehicle={**params.vehicle, name: value})
 
 
 def fmi_headers() -> Path:
@@ -170,8 +242,16 @@ def trees_from_context(ctx: Mapping, params: Parameters, what: tuple[str, ...], 
     for which in ("vehicle", "complete"):
         if which in what:
             A = ctx["vehicle" if which == "vehicle" else "combined"]["matrices"]["A"]
-            trees[fmu.IDENTIFIERS[which]] = fmu.plant_fmu(ctx, which, c_files, kind,
-                                                          integrator(A))
+            if kind != "me" and substep(A) is None:
+                raise ParameterError(
+                    _stiffening_parameter(params, which, A), "--set",
+                    f"makes the {which} model so stiff that its Co-Simulation would need an "
+                    f"RK4 sub-step of {_needed_step(A):.2g} s (flexrail's shortest is "
+                    f"{MIN_STEP:g} s); export Model Exchange only (--kind me), or a less "
+                    f"extreme value")
+            trees[fmu.IDENTIFIERS[which]] = fmu.plant_fmu(
+                ctx, which, c_files, kind, integrator(A) if kind != "me" else
+                integrator(A, MAX_STEP))
     if "controller" in what:
         from flexrail.runtime.control.design import design_default_from_rendered
         from flexrail.runtime.control.export import controller_context, export_design

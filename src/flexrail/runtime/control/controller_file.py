@@ -68,12 +68,29 @@ def controller_document(continuous: LinearController, discrete: LinearController
     return doc
 
 
-def _matrix(doc, where: str, key: str, shape: tuple[int, int]) -> np.ndarray:
+def _numbers(value, where: str, key: str) -> np.ndarray:
+    """A list of equally long lists of JSON numbers (not booleans, not strings) as a 2-D
+    array; anything else is one line naming the entry."""
+    if not isinstance(value, list) or not all(isinstance(r, list) for r in value):
+        raise ModelError(f"controller file: {where}.{key} is missing or not a matrix (a list "
+                         f"of rows)")
+    if len({len(r) for r in value}) > 1:
+        raise ModelError(f"controller file: {where}.{key} is ragged (rows of "
+                         f"{sorted({len(r) for r in value})} entries)")
+    for i, r in enumerate(value):
+        for j, v in enumerate(r):
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ModelError(f"controller file: {where}.{key}[{i}][{j}] = {v!r:.40} is "
+                                 f"not a number")
     try:
-        arr = np.array(doc[key], dtype=float)
-    except (KeyError, TypeError, ValueError):
-        raise ModelError(f"controller file: {where}.{key} is missing or not a matrix of "
-                         f"numbers") from None
+        return np.array(value, dtype=float).reshape(len(value), len(value[0]) if value else 0)
+    except OverflowError:          # an integer beyond the float range
+        raise ModelError(f"controller file: {where}.{key} has an entry beyond the float "
+                         f"range") from None
+
+
+def _matrix(doc, where: str, key: str, shape: tuple[int, int]) -> np.ndarray:
+    arr = _numbers(doc.get(key), where, key)
     if arr.size == 0:
         arr = arr.reshape(shape)
     if arr.ndim != 2 or arr.shape != shape:
@@ -104,11 +121,7 @@ def read_controller_document(doc: Any, source: str = "controller file"
             continue
         if not isinstance(block, Mapping):
             raise ModelError(f"{source}: '{where}' must be a table")
-        A = np.array(block.get("A", []), dtype=float) if isinstance(block.get("A"), list) \
-            else None
-        if A is None:
-            raise ModelError(f"{source}: {where}.A is missing or not a matrix")
-        n = A.shape[0] if A.ndim == 2 else 0
+        n = len(_numbers(block.get("A"), where, "A"))
         A = _matrix(block, where, "A", (n, n))
         B = _matrix(block, where, "B", (n, len(sensors)))
         C = _matrix(block, where, "C", (len(actuators), n))

@@ -84,10 +84,22 @@ def pool_engine(jobs: int) -> Engine:
     import concurrent.futures
     import multiprocessing
     from concurrent.futures.process import BrokenProcessPool
-    # spawn: a fresh interpreter that reads the one-thread settings when numpy loads
-    ex = concurrent.futures.ProcessPoolExecutor(
-        jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_watch_parent,
-        initargs=(os.getpid(),))
+    # spawn: a fresh interpreter that reads the one-thread settings when numpy loads.
+    # The executor's queues start multiprocessing's resource tracker, which inherits this
+    # environment: after a kill -9 of flexrail it cleans up the semaphores without a
+    # warning on the terminal
+    old = os.environ.get("PYTHONWARNINGS")
+    os.environ["PYTHONWARNINGS"] = ",".join(filter(None, (
+        old, "ignore:resource_tracker:UserWarning")))
+    try:
+        ex = concurrent.futures.ProcessPoolExecutor(
+            jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_watch_parent,
+            initargs=(os.getpid(),))
+    finally:
+        if old is None:
+            os.environ.pop("PYTHONWARNINGS", None)
+        else:
+            os.environ["PYTHONWARNINGS"] = old
 
     def submit(fn, args):
         with signals_blocked():          # a worker may be started here
@@ -114,6 +126,16 @@ def pool_engine(jobs: int) -> Engine:
                   close)
 
 
+def check_tls(address: str) -> None:
+    """A ``tls://`` address needs Dask's TLS settings: flexrail passes none of its own."""
+    if address.lower().startswith("tls://"):
+        import dask
+        if not dask.config.get("distributed.comm.tls.client.cert", None):
+            raise FlexrailError(f"--dask {address}: a TLS scheduler needs Dask's TLS "
+                                f"settings (distributed.comm.tls.ca-file, .client.cert, "
+                                f".client.key in the Dask configuration); none are set")
+
+
 def dask_engine(address: str, jobs: int) -> Engine:
     try:
         import logging
@@ -122,12 +144,7 @@ def dask_engine(address: str, jobs: int) -> Engine:
         from distributed.scheduler import KilledWorker
     except ImportError:
         raise FlexrailError(DASK_HINT) from None
-    if address.startswith("tls://"):
-        import dask
-        if not dask.config.get("distributed.comm.tls.client.cert", None):
-            raise FlexrailError(f"--dask {address}: a TLS scheduler needs Dask's TLS "
-                                f"settings (distributed.comm.tls.ca-file, .client.cert, "
-                                f".client.key in the Dask configuration); none are set")
+    check_tls(address)
     cluster = None
     with signals_blocked():             # the cluster's threads and processes start here
         if address == "local":
