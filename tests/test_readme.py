@@ -224,7 +224,8 @@ def test_every_path_the_readme_names_exists():
             "generated/c/example", "flexrail_lqg.h/.c",     # made by the commands; a pair
             "fmu_config.h", "fmu_model.c", "flexrail_vehicle.fmu", "flexrail_complete.fmu",
             "flexrail_lqg.fmu", "modelDescription.xml", "sources", "binaries",
-            "documentation"}     # inside an exported FMU
+            "documentation",      # inside an exported FMU
+            "fixed-controller.json"}     # written by `flexrail sweep`
     names = set(re.findall(r"`(\.{0,2}/?[\w./-]+/[\w./-]*|[\w-]+\.(?:py|toml|json|md|c|h))`",
                            README))
     checked = 0

@@ -506,11 +506,33 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
 
 
+def _held_runtime_warnings():
+    """numpy's and scipy's RuntimeWarnings held back while a command runs: an error line
+    is all a user sees if the command fails (the warning foretold it); after a success
+    each is one line.  Other warnings pass as before."""
+    import warnings
+    held: list[str] = []
+    shown = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, RuntimeWarning):
+            text = f"warning: {str(message).splitlines()[0]} ({Path(filename).name})"
+            if text not in held:
+                held.append(text)
+            return
+        shown(message, category, filename, lineno, file, line)
+    warnings.showwarning = show
+    return held, lambda: setattr(warnings, "showwarning", shown)
+
+
 def _main(argv: Sequence[str] | None, received: list[str]) -> int:
     from flexrail.errors import describe_os_error
+    held, release = _held_runtime_warnings()
     try:
         args = _parser().parse_args(argv)
         status = COMMANDS[args.command](args)
+        for text in held:
+            _error(text)
         sys.stdout.flush()     # a broken pipe shows here, not at exit
         return status
     except FlexrailError as exc:
@@ -524,6 +546,8 @@ def _main(argv: Sequence[str] | None, received: list[str]) -> int:
     except OSError as exc:
         _error(f"error: {describe_os_error(exc)}")
         return 2
+    finally:
+        release()
 
 
 if __name__ == "__main__":  # pragma: no cover
