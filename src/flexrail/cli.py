@@ -98,6 +98,9 @@ def _parser() -> argparse.ArgumentParser:
     exp.add_argument("--json", metavar="FILE",
                      help="write the controller as flexrail-controller/1 JSON (continuous "
                           "and discrete, for python-control, Octave or MATLAB)")
+    exp.add_argument("--force", action="store_true",
+                     help="write a controller whose sample time is refused (unstable, or "
+                          "beyond the stated accuracy), the warning in its design block")
     _add_c_prefix(exp)
     _add_export_fmu(sub)
     _sweep_parser(sub)
@@ -267,15 +270,21 @@ def cmd_export_controller(args) -> int:
     from flexrail.runtime.control.design import design_default
     from flexrail.runtime.control.export import controller_context, export_design
     from flexrail.runtime.control.controller_file import controller_document
-    from flexrail.runtime.plant.exact import exact_rms, improvement
+    from flexrail.runtime.plant.exact import exact_rms
     from flexrail.runtime.control.design import design_accuracy
     from flexrail.runtime.model import load_model, systems
+    from flexrail.runtime.control.sample_time import judge_sample_time, without_warnings
     model = load_model(args.model)
     sys = systems(model, params)
-    design = design_default(params, sys, dt)
+    design = without_warnings(design_default, params, sys, dt)
     dlqg = export_design(design, model.content_hash)
     veh, trk = sys.exact_vehicle(), sys.track
     passive = exact_rms(veh, trk)
+    verdict = judge_sample_time(design, dlqg, veh, trk, passive)
+    if not verdict.ok and not args.force:
+        from flexrail.errors import DesignError
+        raise DesignError(f"--dt {dt:g}: refused, {verdict.sentence()}; choose a shorter "
+                          f"sample time, or pass --force to write it anyway")
     if args.json:
         from flexrail.runtime.plant.exact import LinearController
         shipped = LinearController(dlqg.Ad, dlqg.Bd, dlqg.Cd, dlqg.Dd, dlqg.sensors,
@@ -286,6 +295,8 @@ def cmd_export_controller(args) -> int:
             "operating_point": {"speed_kmh": params.speed_kmh,
                                 "spectrum": params.spectrum.name, "modes": params.modes},
             "model_content_hash": model.content_hash, "c_design_hash": dlqg.design_hash,
+            **({} if verdict.ok else {"warning": f"written with --force: "
+                                      f"{verdict.sentence()}"}),
             "accuracy": {**design_accuracy(params, design), "what": (
                 "spread of each table, relative to its largest entry, when the design "
                 "model is perturbed by 1e-15 of each entry: the digits that are data")}})
@@ -300,20 +311,17 @@ def cmd_export_controller(args) -> int:
         print(f"wrote {prefix}_lqg.h, {prefix}_lqg.c to {out}/: sampled every {dlqg.dt:g} s, "
               f"{dlqg.n_states} states, design hash {dlqg.design_hash}, model "
               f"{model.content_hash} ({model.source})")
-    from flexrail.runtime.control.discrete import sampled_data_loop
-    rho = sampled_data_loop(design.plant, dlqg).spectral_radius
+    if not verdict.ok:
+        _error(f"warning: --force: written although {verdict.sentence()}")
     print(f"{design.description}; sampled loop on the design model: spectral radius "
-          f"{rho:.6f}; controller alone: continuous "
+          f"{verdict.spectral_radius:.6f}; controller alone: continuous "
           f"{'stable' if design.continuous.is_stable else 'UNSTABLE'}, discrete "
           f"{'stable' if design.discrete.is_stable else 'UNSTABLE'}")
     print("exact-delay plant, reduction of the RMS over passive (%):")
-    rows = [("continuous", design.continuous), (f"discrete {dt:g} s", design.discrete)]
-    for label, ctrl in rows:
-        try:
-            res = exact_rms(veh, trk, ctrl, design.sensor_noise)
-        except (ImportError, NotImplementedError):
+    for label, ctrl, res in verdict.rows:
+        if res is None:
             continue
-        imp = improvement(passive.rms, res.rms)
+        imp = verdict.improvements[label]
         print(f"  {label:<18}" + "  ".join(f"{k} {v:+.1f}" for k, v in imp.items())
               + f"  (u1 {res.rms['u1']:.0f} N, u2 {res.rms['u2']:.0f} N; method error "
               f"{res.max_error:.1e}; controller {'stable' if ctrl.is_stable else 'UNSTABLE'})")
@@ -364,36 +372,61 @@ def _sweep_parser(sub) -> None:
     sw.add_argument("--out", default="sweep", metavar="DIR",
                     help="results folder (default: ./sweep)")
     sw.add_argument("--resume", action="store_true",
-                    help="finish an interrupted sweep in DIR, skipping its finished points")
+                    help="finish an interrupted sweep in DIR, skipping its finished points "
+                         "(every part verified first; a damaged one is recomputed)")
+    sw.add_argument("--strict-resume", action="store_true",
+                    help="with --resume: refuse, writing nothing, if any part or the fixed "
+                         "controller fails verification")
     sw.add_argument("--model", metavar="DIR", help="model folder (default: built-in)")
     sw.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def cmd_sweep(args) -> int:
-    from flexrail.params import load_sweep_spec
+    from flexrail.errors import OptionError
+    from flexrail.params import check_dask_address, load_sweep_spec
+    for opt, v in (("--jobs", args.jobs), ("--workers", args.workers)):
+        if v is not None and v < 1:
+            raise OptionError(opt, v, "must be an integer >= 1")
+    if args.strict_resume and not args.resume:
+        raise OptionError("--strict-resume", True, "goes with --resume")
+    if args.dask is not None:
+        check_dask_address(args.dask)
     spec = load_sweep_spec(args.spec)
-    from flexrail.runtime.sweep.run import plan, run_sweep
-    if args.jobs is not None and args.jobs < 1:
-        from flexrail.errors import OptionError
-        raise OptionError("--jobs", args.jobs, "must be an integer >= 1")
+    from flexrail.runtime.sweep.run import _cpu_count, estimate, plan, run_sweep
     if args.dask is not None:
         from flexrail.runtime.sweep.run import DASK_HINT
         try:
             import distributed  # noqa: F401
         except ImportError:
             raise FlexrailError(DASK_HINT) from None
+        from flexrail.runtime.sweep.engines import check_tls
+        check_tls(args.dask)
+    workers = args.jobs or args.workers or _cpu_count()
+    chunks, seconds = estimate(spec, workers)
+    on = (f"{workers} workers" if args.dask is None or args.dask == "local"
+          else f"{workers} workers if the cluster has as many")
+    _progress(f"plan: {spec.n_points} points in about {chunks} chunks, about "
+              f"{_duration(seconds)} on {on} (spec hash {spec.hash})")
     p = plan(spec, args.model)
-    _progress(f"{len(p.points)} points ({p.context.fixed_label}), spec hash {spec.hash}")
+    _progress(f"fixed controller: {p.context.fixed_label}")
     res = run_sweep(p, args.out, jobs=args.jobs or args.workers, dask=args.dask,
                     resume=args.resume, progress=not args.no_progress,
-                    write_figures=not args.no_figures, log=_progress)
+                    write_figures=not args.no_figures, strict_resume=args.strict_resume,
+                    log=_progress, warn=lambda s: _error(f"warning: {s}"))
     from flexrail.runtime.sweep.run import summary
     print(summary(p, res.rows))
     rate = res.computed / res.seconds if res.seconds > 0 else math.inf
     print(f"{res.computed} points computed, {res.skipped} already done; "
           f"{res.seconds:.1f} s ({rate:.1f} points/s, {res.engine}); results in {args.out}/")
     return 0
+
+
+def _duration(seconds: float) -> str:
+    for unit, size in (("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if seconds >= 2 * size:
+            return f"{seconds / size:.1f} {unit}"
+    return f"{seconds:.0f} s"
 
 
 COMMANDS = {"generate": cmd_generate, "run": cmd_run, "tune": cmd_tune,
@@ -473,11 +506,33 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
 
 
+def _held_runtime_warnings():
+    """numpy's and scipy's RuntimeWarnings held back while a command runs: an error line
+    is all a user sees if the command fails (the warning foretold it); after a success
+    each is one line.  Other warnings pass as before."""
+    import warnings
+    held: list[str] = []
+    shown = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, RuntimeWarning):
+            text = f"warning: {str(message).splitlines()[0]} ({Path(filename).name})"
+            if text not in held:
+                held.append(text)
+            return
+        shown(message, category, filename, lineno, file, line)
+    warnings.showwarning = show
+    return held, lambda: setattr(warnings, "showwarning", shown)
+
+
 def _main(argv: Sequence[str] | None, received: list[str]) -> int:
     from flexrail.errors import describe_os_error
+    held, release = _held_runtime_warnings()
     try:
         args = _parser().parse_args(argv)
         status = COMMANDS[args.command](args)
+        for text in held:
+            _error(text)
         sys.stdout.flush()     # a broken pipe shows here, not at exit
         return status
     except FlexrailError as exc:
@@ -491,6 +546,8 @@ def _main(argv: Sequence[str] | None, received: list[str]) -> int:
     except OSError as exc:
         _error(f"error: {describe_os_error(exc)}")
         return 2
+    finally:
+        release()
 
 
 if __name__ == "__main__":  # pragma: no cover

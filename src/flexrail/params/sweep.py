@@ -13,6 +13,7 @@ from typing import Any, Mapping
 from flexrail.errors import ParameterError
 from flexrail.params.load import load_parameters
 from flexrail.params.presets import track_spectra
+from flexrail.params.toml_file import loads_limited
 from flexrail.params.schema import (VEHICLE_SCHEMA, _TRACK, _VEHICLE, Parameters, _check_int)
 
 # `flexrail sweep SPEC.toml` (README, "Operating envelope"): a grid of axes, optional Monte
@@ -225,7 +226,7 @@ def _distribution(name: str, raw: Any) -> Distribution:
 
 def _read_spec(path: Path) -> dict[str, Any]:
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        return loads_limited(path.read_text(encoding="utf-8"), str(path))
     except (FileNotFoundError, IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
         raise ParameterError("SPEC", str(path), f"must be a readable UTF-8 TOML file "
                              f"({type(exc).__name__})") from None
@@ -359,6 +360,30 @@ def load_sweep_spec(path: str | Path) -> SweepSpec:
     }
     return SweepSpec(str(p), base_path, axes, n_random, seed, method, dists,
                      flags["passive"], fixed, flags["redesigned"], tuple(map_axes), document)
+
+
+_DASK_SCHEMES = ("tcp", "tls")
+
+
+def check_dask_address(address: str) -> str:
+    """``--dask``: ``local``, ``HOST:PORT`` or ``tcp://HOST:PORT`` (``tls://`` too, where
+    Dask's configuration holds the TLS settings: the engine checks that); else one line."""
+    import re
+    allowed = ("must be 'local', HOST:PORT or tcp://HOST:PORT (tls://HOST:PORT with Dask's "
+               "TLS settings configured)")
+    if address == "local":
+        return address
+    m = re.fullmatch(r"(?:([A-Za-z][A-Za-z0-9+.-]*)://)?([^\s/:]+|\[[0-9A-Fa-f:.]+\])"
+                     r"(?::(\d{1,5}))?/?", address)
+    if m is None:
+        raise ParameterError("--dask", address, allowed)
+    scheme = (m.group(1) or "tcp").lower()
+    if scheme not in _DASK_SCHEMES:
+        raise ParameterError("--dask", address, f"the scheme {scheme}:// is not one flexrail "
+                             f"can use; {allowed}")
+    if m.group(3) is not None and not 0 < int(m.group(3)) < 65536:
+        raise ParameterError("--dask", address, f"the port must be in 1..65535; {allowed}")
+    return address
 
 
 def sweep_point_parameters(spec: SweepSpec, point: Mapping[str, Any]) -> Parameters:
