@@ -276,7 +276,7 @@ def sampled_data_loop(plant: Plant, dlqg: DiscreteLQG, V=None) -> SampledDataLoo
 
     ``V`` is the sensor noise intensity (default: the design's, ``dlqg.weights['V']``).
     With Dd ≠ 0 (a current-estimator controller) y[k] and u[k] are solved together,
-    :math:`u = (I - D_dD_1)^{-1}(C_d\hat x + D_dC_1x + D_d\theta)`.
+    :math:`u = (I - D_dD_1)^{-1}(C_d\\hat x + D_dC_1x + D_d\\theta)`.
     """
     if tuple(plant.measurements) != dlqg.sensors or tuple(plant.control_inputs) != \
             dlqg.actuators:
