@@ -46,10 +46,11 @@ from flexrail.runtime.plant.exact import LinearController
 from flexrail.runtime.control.lqg import LQGDesign, design_lqg
 from flexrail.runtime.plant.system import Plant
 from flexrail.runtime.model import VehicleSystems
-from flexrail.runtime.control.design_model import (DEFAULT_DT, _van_loan_cost, _van_loan_noise,
-                                                   continuous_controller, design_plant,
-                                                   lqg_controller, lqg_weights)
-from flexrail.runtime.control.riccati import care, dare
+# the design model's pieces, re-exported here where the LQG route has always offered them
+from flexrail.runtime.control.design_model import (  # noqa: F401
+    DEFAULT_DT, _van_loan_cost, _van_loan_noise, continuous_controller, design_plant,
+    lqg_controller, lqg_weights, sampled_riccati)
+from flexrail.runtime.control.riccati import care
 from flexrail.runtime.control.robust import actuator_design_model, robust_on, weights_of
 from flexrail.runtime.control.scaling import Scaling
 
@@ -120,26 +121,9 @@ def discrete_lqg(plant: Plant, Q, R, V, dt: float, name: str = "lqg_discrete"
     dt = float(dt)
     if not (np.isfinite(dt) and 0.0 < dt <= 0.1):
         raise ParameterError("dt", dt, "a sample time in (0, 0.1] s")
-    n, m = plant.Bu.shape
-    # posed in scaled variables (exact powers of two: flexrail.runtime.control.scaling)
-    V = np.broadcast_to(np.asarray(V, dtype=float), (plant.C1.shape[0],))
-    sc = Scaling.for_design(plant.A, plant.Bw, plant.W, Q, R, V, plant.D)
-    A, Bw, Bu, C1, D1, C2, D = sc.matrices(plant.A, plant.Bw, plant.Bu, plant.C1, plant.D1,
-                                          plant.C2, plant.D)
-    Q, R, Vs, W = sc.weights(Q, R, V, plant.W)
-    CD = np.hstack([C2, D])
-    M = CD.T @ Q @ CD
-    M[n:, n:] += R
-    Md, Psi = _van_loan_cost(A, Bu, M, dt)
-    Phi, Gu = Psi[:n, :n], Psi[:n, n:]
-    Qd, Nd, Rd = Md[:n, :n], Md[:n, n:], Md[n:, n:]
-    Wd = _van_loan_noise(A, Bw @ W @ Bw.T, dt)
-    Vd = Vs / dt
-    try:
-        K = dare(Phi, Gu, Qd, Rd, Nd, "regulator").K
-        S = dare(Phi.T, C1.T, Wd, Vd, None, "estimator").X
-    except DesignError as exc:
-        raise DesignError(f"{exc} at dt = {dt:g} s") from None
+    m = plant.Bu.shape[1]
+    r = sampled_riccati(plant, Q, R, V, dt)
+    sc, Phi, Gu, C1, D1, K, S, Vd = r.sc, r.Phi, r.Gu, r.C1, r.D1, r.K, r.S, r.Vd
     L = Phi @ S @ C1.T @ np.linalg.inv(C1 @ S @ C1.T + Vd)
     for what, Acl in (("regulator", Phi - Gu @ K), ("estimator", Phi - L @ C1)):
         rho = float(np.max(np.abs(np.linalg.eigvals(Acl))))

@@ -12,19 +12,23 @@ Below :mod:`flexrail.runtime.control.design` (the LQG route) and
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.linalg
 
 from flexrail.errors import DesignError
 from flexrail.params import Parameters
 from flexrail.runtime.control.lqg import LQGDesign
+from flexrail.runtime.control.riccati import dare
+from flexrail.runtime.control.scaling import Scaling
 from flexrail.runtime.model import VehicleSystems
 from flexrail.runtime.plant.blocks import complete_system
 from flexrail.runtime.plant.exact import LinearController
 from flexrail.runtime.plant.system import Plant
 
 __all__ = ["DEFAULT_DT", "design_plant", "lqg_weights", "lqg_controller",
-           "continuous_controller"]
+           "continuous_controller", "SampledRiccati", "sampled_riccati"]
 
 DEFAULT_DT = 1e-3     # s, the sample time of the shipped discrete controller
 
@@ -96,3 +100,46 @@ def _van_loan_noise(A, G, dt):
     E = scipy.linalg.expm(H * dt)
     Wd = E[n:, n:].T @ E[:n, n:]
     return 0.5 * (Wd + Wd.T)
+
+
+@dataclass(frozen=True, eq=False)
+class SampledRiccati:
+    """The two discrete Riccati solutions of a sampled LQG, in scaled variables (``sc``):
+    the plant ZOH-discretised (Phi, Gu), the regulator gain K (u~ = -K x~), the prediction
+    error covariance S and the sampled sensor noise Vd; C1, D1 the scaled sensors."""
+
+    sc: Scaling
+    Phi: np.ndarray
+    Gu: np.ndarray
+    C1: np.ndarray
+    D1: np.ndarray
+    K: np.ndarray
+    S: np.ndarray
+    Vd: np.ndarray
+
+
+def sampled_riccati(plant: Plant, Q, R, V, dt: float) -> SampledRiccati:
+    """The design model discretised exactly with a zero-order hold on u, the continuous
+    cost integrated over a sample and the process noise too (Van Loan), the sensor noise
+    averaged over a sample (V/dt); both discrete Riccati equations solved in scaled
+    variables and Newton-refined (:mod:`flexrail.runtime.control.riccati`)."""
+    n = plant.Bu.shape[0]
+    V = np.broadcast_to(np.asarray(V, dtype=float), (plant.C1.shape[0],))
+    sc = Scaling.for_design(plant.A, plant.Bw, plant.W, Q, R, V, plant.D)
+    A, Bw, Bu, C1, D1, C2, D = sc.matrices(plant.A, plant.Bw, plant.Bu, plant.C1, plant.D1,
+                                          plant.C2, plant.D)
+    Qs, Rs, Vs, Ws = sc.weights(Q, R, V, plant.W)
+    CD = np.hstack([C2, D])
+    M = CD.T @ Qs @ CD
+    M[n:, n:] += Rs
+    Md, Psi = _van_loan_cost(A, Bu, M, dt)
+    Phi, Gu = Psi[:n, :n], Psi[:n, n:]
+    Wd = _van_loan_noise(A, Bw @ Ws @ Bw.T, dt)
+    Vd = Vs / dt
+    try:
+        K = dare(Phi, Gu, Md[:n, :n], Md[n:, n:], Md[:n, n:], "regulator").K
+        S = dare(Phi.T, C1.T, Wd, Vd, None, "estimator").X
+    except DesignError as exc:
+        raise DesignError(f"{exc} at dt = {dt:g} s") from None
+    return SampledRiccati(sc, Phi, Gu, C1, D1, K, S, Vd)
+

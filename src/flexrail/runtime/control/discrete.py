@@ -284,7 +284,7 @@ def sampled_data_loop(plant: Plant, dlqg: DiscreteLQG, V=None) -> SampledDataLoo
                              f"sensors {list(dlqg.sensors)} and actuators "
                              f"{list(dlqg.actuators)} must match the plant's")
     dt = dlqg.dt
-    n, q, r = plant.A.shape[0], plant.Bw.shape[1], plant.C1.shape[0]
+    q, r = plant.Bw.shape[1], plant.C1.shape[0]
     m, nc = plant.Bu.shape[1], dlqg.n_states
     Phi, G = zoh_discretise(plant.A, np.hstack([plant.Bw, plant.Bu]), dt)
     Gw, Gu = G[:, :q], G[:, q:]

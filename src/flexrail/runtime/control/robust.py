@@ -39,10 +39,9 @@ import scipy.linalg
 
 from flexrail.errors import DesignError, ParameterError
 from flexrail.params import Parameters
-from flexrail.runtime.control.design_model import (DEFAULT_DT, _van_loan_cost, _van_loan_noise,
-                                                   continuous_controller, design_plant)
+from flexrail.runtime.control.design_model import (DEFAULT_DT, continuous_controller,
+                                                   design_plant, sampled_riccati)
 from flexrail.runtime.control.lqg import LQGDesign, design_lqg
-from flexrail.runtime.control.riccati import dare
 from flexrail.runtime.control.scaling import Scaling
 from flexrail.runtime.model import VehicleSystems
 from flexrail.runtime.plant.actuator import actuator_rate, is_ideal
@@ -208,23 +207,8 @@ def discrete_lqg_current(plant: Plant, Q, R, V, dt: float, name: str = "lqg_ltr_
         raise DesignError("the current-estimator form needs D1 = 0 (the command reaches "
                           "the sensors only through the actuator states)")
     n, m = plant.Bu.shape
-    V = np.broadcast_to(np.asarray(V, dtype=float), (plant.C1.shape[0],))
-    sc = Scaling.for_design(plant.A, plant.Bw, plant.W, Q, R, V, plant.D)
-    A, Bw, Bu, C1, _, C2, D = sc.matrices(plant.A, plant.Bw, plant.Bu, plant.C1, plant.D1,
-                                         plant.C2, plant.D)
-    Qs, Rs, Vs, Ws = sc.weights(Q, R, V, plant.W)
-    CD = np.hstack([C2, D])
-    Mc = CD.T @ Qs @ CD
-    Mc[n:, n:] += Rs
-    Md, Psi = _van_loan_cost(A, Bu, Mc, dt)
-    Phi, Gu = Psi[:n, :n], Psi[:n, n:]
-    Wd = _van_loan_noise(A, Bw @ Ws @ Bw.T, dt)
-    Vd = Vs / dt
-    try:
-        K = dare(Phi, Gu, Md[:n, :n], Md[n:, n:], Md[:n, n:], "regulator").K
-        S = dare(Phi.T, C1.T, Wd, Vd, None, "estimator").X
-    except DesignError as exc:
-        raise DesignError(f"{exc} at dt = {dt:g} s") from None
+    r = sampled_riccati(plant, Q, R, V, dt)
+    sc, Phi, Gu, C1, K, S, Vd = r.sc, r.Phi, r.Gu, r.C1, r.K, r.S, r.Vd
     Mk = S @ C1.T @ np.linalg.inv(C1 @ S @ C1.T + Vd)
     F = Phi - Gu @ K
     for what, Acl in (("regulator", F), ("estimator", Phi - Phi @ Mk @ C1)):
