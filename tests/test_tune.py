@@ -105,3 +105,21 @@ def test_the_printed_table_is_a_loadable_parameter_file(tmp_path):
     assert got.R == (4.5e-9, 7.25e-10)
     assert got.Q["az_center"] == 12.3457 and got.Q["travel_rear"] == 3.2e5
     assert got.Q["pitch_acc"] == base.Q["pitch_acc"]
+
+
+def test_a_tune_on_the_ltr_route_prints_a_file_that_loads_back_to_that_route(tmp_path):
+    """The LQG/LTR settings and the actuators they were designed for travel with the
+    weights; a file without them would design the paper's LQG for ideal actuators."""
+    from flexrail.params import load_parameters, preset_path
+    from flexrail.runtime.control.tune import Evaluation, format_evaluation
+    p = load_parameters(preset_path("ltr_20hz"))
+    text = format_evaluation(Evaluation(p.lqg, {"u1_rms": 0.1}, {"az_center": 60.0},
+                                        {"u1": 1000.0}, {}), p)
+    lines = text.splitlines()
+    start = max(i for i, line in enumerate(lines) if line.startswith("#")) + 1
+    (tmp_path / "w.toml").write_text("\n".join(lines[start:]) + "\n")
+    got = load_parameters(tmp_path / "w.toml")
+    assert got.actuator_bandwidth_hz == 20.0
+    assert (got.lqg.ltr_q, got.lqg.ltr_q_discrete_factor, got.lqg.bending_noise) == (
+        p.lqg.ltr_q, p.lqg.ltr_q_discrete_factor, p.lqg.bending_noise)
+    assert got.lqg.R == p.lqg.R and got.lqg.Q == p.lqg.Q

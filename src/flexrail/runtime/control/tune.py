@@ -257,16 +257,26 @@ def format_evaluation(ev: Evaluation, params: Parameters) -> str:
     lines += ["", "# A parameter file with these weights over the built-in preset: save the",
               "# lines from here on as FILE.toml and pass --params FILE.toml (add the speed",
               "# or track you tuned for under [operation] and [track])."]
-    lines += parameter_file(ev.weights).splitlines()
+    lines += parameter_file(ev.weights, params.actuator_bandwidth_hz).splitlines()
     return "\n".join(lines)
 
 
-def parameter_file(weights: LQGSettings) -> str:
-    """TOML that :func:`flexrail.params.load_parameters` reads back to these weights."""
-    lines = ['base = "e6_shinkansen"', "", "[lqg]",
-             f"design_pade_order = {weights.design_pade_order}",
-             f"controller_states = {weights.controller_states}",
-             f"kalman_noise_scale = {weights.kalman_noise_scale:g}",
-             f"R = [{weights.R[0]:.6g}, {weights.R[1]:.6g}]", "", "[lqg.Q]"]
+def parameter_file(weights: LQGSettings, actuator_bandwidth_hz: float = math.inf) -> str:
+    """TOML that :func:`flexrail.params.load_parameters` reads back to these weights (and,
+    on the LQG/LTR route, the LTR settings and the actuators they were designed for)."""
+    lines = ['base = "e6_shinkansen"', ""]
+    if weights.ltr_q > 0.0:
+        bw = "inf" if math.isinf(actuator_bandwidth_hz) else f"{actuator_bandwidth_hz:g}"
+        lines += ["[actuator]", f"bandwidth_hz = {bw}", ""]
+    lines += ["[lqg]",
+              f"design_pade_order = {weights.design_pade_order}",
+              f"controller_states = {weights.controller_states}",
+              f"kalman_noise_scale = {weights.kalman_noise_scale:g}",
+              f"R = [{weights.R[0]:.6g}, {weights.R[1]:.6g}]"]
+    if weights.ltr_q > 0.0:
+        lines += [f"ltr_q = {weights.ltr_q:g}",
+                  f"ltr_q_discrete_factor = {weights.ltr_q_discrete_factor:g}",
+                  f"bending_noise = {weights.bending_noise:g}"]
+    lines += ["", "[lqg.Q]"]
     lines += [f"{k} = {v:.6g}" for k, v in weights.Q.items()]
     return "\n".join(lines) + "\n"
