@@ -325,7 +325,8 @@ def evaluate_point(ctx: SweepContext, index: int, point: Mapping[str, Any]) -> d
     v = sys.exact_vehicle()
     vc = with_comfort_outputs(v)
     outs = list(v.performance) + list(v.actuators)
-    bandwidth = point.get("actuator_bandwidth_hz")
+    # the true actuators: the axis where the sweep has one, else the base parameter set's
+    bandwidth = point.get("actuator_bandwidth_hz", params.actuator_bandwidth_hz)
     noise = dict(params.lqg.sensor_noise)
     row: dict[str, Any] = {"point": index, **point}
     row.update(_rms_row("passive", vc, sys, None, None, outs))
