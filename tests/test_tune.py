@@ -123,3 +123,22 @@ def test_a_tune_on_the_ltr_route_prints_a_file_that_loads_back_to_that_route(tmp
     assert (got.lqg.ltr_q, got.lqg.ltr_q_discrete_factor, got.lqg.bending_noise) == (
         p.lqg.ltr_q, p.lqg.ltr_q_discrete_factor, p.lqg.bending_noise)
     assert got.lqg.R == p.lqg.R and got.lqg.Q == p.lqg.Q
+
+
+def test_on_the_ltr_route_the_tune_scores_the_disk_margins_too():
+    """DESIGN.md's robustness targets (disk margin >= 1.0 at each command, >= 0.8 both at
+    once) join the margins the tune maximises, on its coarser grid within 1 % of the
+    robustness report's (700 frequencies); the paper's LQG route has none."""
+    from flexrail.params import load_parameters, preset_path
+    from flexrail.runtime.control.design import design_controller
+    from flexrail.runtime.control.margins import disk_margins, input_loop
+    from flexrail.runtime.control.tune import Problem, evaluate
+    p = load_parameters(preset_path("ltr_20hz"))
+    problem = Problem.of(p)
+    m = evaluate(problem, p.lqg).margins
+    dm = disk_margins(input_loop(problem.sys.exact_vehicle(),
+                                 design_controller(p, problem.sys, None).continuous, 20.0))
+    assert 1.0 + m["disk_loop_at_a_time"] == pytest.approx(dm.smallest_loop_at_a_time, rel=1e-2)
+    assert 0.8 * (1.0 + m["disk_both"]) == pytest.approx(dm.simultaneous, rel=1e-2)
+    lqg = load_parameters()
+    assert "disk_both" not in evaluate(Problem.of(lqg), lqg.lqg).margins

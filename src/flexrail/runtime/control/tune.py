@@ -32,6 +32,7 @@ from flexrail.runtime.plant.exact import exact_rms, improvement
 from flexrail.runtime.control.robust import actuator_design_model, kalman_design_model
 from flexrail.runtime.plant.actuator import with_actuator_lag
 from flexrail.runtime.control.lqg import kalman_gain
+from flexrail.runtime.control.margins import disk_margins, input_loop
 from flexrail.runtime.plant.system import Plant
 from flexrail.runtime.model import GeneratedModel, VehicleSystems, load_model, systems
 
@@ -40,6 +41,12 @@ PAPER_ACTUATOR_RMS = {"u1": 7892.2, "u2": 19060.0}
 TARGETS = {"az_center_reduction": 60.0, "pitch_acc_reduction": 50.0,
            "ends_reduction": 0.0, "travel_increase": 10.0, "u1_rms": PAPER_ACTUATOR_RMS["u1"],
            "u2_rms": PAPER_ACTUATOR_RMS["u2"]}
+
+# DESIGN.md's robustness of the default controller: symmetric disk margin at each actuator
+# command (loop at a time) and both at once; scored on the LQG/LTR route, whose design
+# model holds the actuators, on a grid that resolves the peaks to ~1 %
+DISK_TARGETS = {"disk_loop_at_a_time": 1.0, "disk_both": 0.8}
+_DISK_OMEGA = 2.0 * math.pi * np.geomspace(0.05, 300.0, 260)
 
 # search variables: log10 of the weights; the grid ties front and rear (travel, forces),
 # Nelder-Mead then moves them apart
@@ -140,13 +147,19 @@ def evaluate(problem: Problem, weights: LQGSettings) -> Evaluation:
     Q, R, V = lqg_weights(p, plant)
     try:
         K = exogenous_lqr(plant, Q, R, problem.n_regulated)
-        ctrl = with_actuator_lag(lqg_controller(plant, K, problem.kalman),
-                                 problem.params.actuator_bandwidth_hz)
+        bare = lqg_controller(plant, K, problem.kalman)
+        ctrl = with_actuator_lag(bare, problem.params.actuator_bandwidth_hz)
         active = exact_rms(problem.sys.exact_vehicle(), problem.sys.track, ctrl,
                            weights.sensor_noise, estimate_error=False).rms
     except DesignError:
         return Evaluation(weights, {"design": -math.inf}, {}, {}, {})
     m, imp = margins_of(problem.passive, active)
+    if weights.ltr_q > 0.0:
+        dm = disk_margins(input_loop(problem.sys.exact_vehicle(), bare,
+                                     problem.params.actuator_bandwidth_hz), _DISK_OMEGA)
+        for key, got in (("disk_loop_at_a_time", dm.smallest_loop_at_a_time),
+                         ("disk_both", dm.simultaneous)):
+            m[key] = (got - DISK_TARGETS[key]) / DISK_TARGETS[key] if dm.stable else -math.inf
     return Evaluation(weights, m, imp, {u: active[u] for u in ("u1", "u2")}, active)
 
 
