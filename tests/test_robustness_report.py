@@ -113,3 +113,17 @@ def test_the_ltr_preset_is_judged_behind_its_actuators_and_meets_the_targets(tmp
     # the 1 ms current-estimator controller within 1 point of the continuous one
     assert abs(c.improvement("discrete")["az_center"] - imp["az_center"]) <= 1.0
     assert abs(c.improvement("discrete")["pitch_acc"] - imp["pitch_acc"]) <= 1.0
+
+
+def test_loop_transfer_recovery_buys_margin_as_q_grows(case):
+    """Fig. 8's family: Doyle-Stein recovery, the loop at the commands tends to the
+    regulator's as q grows, so the guaranteed margin rises from below the 0.8 target at
+    small q to the shipped q's, and the shipped point is the robustness table's."""
+    from flexrail.runtime.report.robustness import margin_trade_off
+    p, s, design, robust = case
+    pts = {pt.ltr_q: pt for pt in margin_trade_off(p, s, 20.0, (50.0, 300.0, 1138.0))}
+    assert pts[50.0].simultaneous < 0.8 < pts[1138.0].simultaneous
+    assert pts[50.0].simultaneous < pts[300.0].simultaneous < pts[1138.0].simultaneous
+    rows = robustness_rows(s, 20.0, {"ltr": robust.continuous}, design.sensor_noise)
+    assert pts[1138.0].simultaneous == pytest.approx(rows[0].margins.simultaneous, rel=1e-9)
+    assert pts[1138.0].az_center == pytest.approx(rows[0].improvement["az_center"], rel=1e-9)

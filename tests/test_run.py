@@ -167,7 +167,7 @@ def test_results_file_has_every_key_and_figures_exist(tmp_path, capsys):
     for u in ("u1", "u2"):
         assert set(doc["actuators"][u]) == {"rms", "max"}
         assert doc["actuators"][u]["max"] > doc["actuators"][u]["rms"] > 0
-    assert len(doc["figures"]) == 6 and doc["plant"] == "exact wheel delays"
+    assert len(doc["figures"]) == 7 and doc["plant"] == "exact wheel delays"
     for f in doc["figures"]:
         assert Path(f).stat().st_size > 10_000
     # against the controllers evaluated directly, percentages worked by hand from those

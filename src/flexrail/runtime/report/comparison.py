@@ -82,6 +82,7 @@ class Comparison:
     timings: dict[str, float] = field(default_factory=dict)
     accuracy: dict[str, float] = field(default_factory=dict)   # design_accuracy
     robustness: list = field(default_factory=list)   # report.robustness.RobustnessRow
+    margin_front: list = field(default_factory=list)  # report.robustness.MarginPoint (Fig. 8)
 
     @property
     def cases(self) -> tuple[str, ...]:
@@ -278,6 +279,15 @@ def _compare(params, model, settings, progress) -> Comparison:
         say(f"trade-off front (Fig. 7): {settings.front_points} points")
         front = trade_off(params, settings.front_points, model, progress=say, maxiter=40)
         step("front", t0)
+    margin_front = []
+    if settings.front_points:
+        from flexrail.runtime.report.robustness import margin_trade_off
+        t0 = time.perf_counter()
+        say("performance against guaranteed disk margin (Fig. 8): the LQG/LTR family")
+        bw = params.actuator_bandwidth_hz
+        margin_front = margin_trade_off(params, sys, bw if math.isfinite(bw)
+                                        else REAL_ACTUATOR_HZ)
+        step("margin_front", t0)
     speeds = []
     if settings.speeds:
         t0 = time.perf_counter()
@@ -287,7 +297,7 @@ def _compare(params, model, settings, progress) -> Comparison:
                       {k: simulation_rms(sims[k]) for k in sims},
                       {k: maxabs(sims[k]) for k in sims}, comfort_idx, f, psd, welch,
                       response, sims, bending_frequency(sys), sky, front, speeds, notes,
-                      timings, accuracy, robustness)
+                      timings, accuracy, robustness, margin_front)
 
 
 @dataclass(frozen=True)

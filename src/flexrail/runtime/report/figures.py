@@ -114,9 +114,43 @@ def _front(c: Comparison, sink):
     plt.close(fig)
 
 
+def _margin_front(c: Comparison, sink):
+    """Fig. 8: performance against the guaranteed (simultaneous) disk margin behind real
+    actuators: the LQG/LTR family over its LTR noise q, and where the shipped one sits."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    pts = [p for p in c.margin_front if p.az_center is not None]
+    if pts:
+        x = [p.simultaneous for p in pts]
+        ax.plot(x, [p.az_center for p in pts], "o-", color="tab:blue", lw=1.0, ms=4,
+                label="az_center, LQG/LTR family (q)")
+        ax.plot(x, [p.pitch_acc for p in pts], "s--", color="tab:orange", lw=1.0, ms=4,
+                label="pitch_acc, same designs")
+        for p in pts:
+            ax.annotate(f"q={p.ltr_q:g}", (p.simultaneous, p.az_center), fontsize=6,
+                        textcoords="offset points", xytext=(3, 3))
+    shipped = c.robustness[0] if c.robustness else None
+    if shipped is not None and shipped.improvement is None:
+        ax.axvline(0.0, color="tab:red", lw=1.5,
+                   label=f"{shipped.label}: unstable behind these actuators")
+    ax.axvline(0.8, ls=":", color="0.5", lw=0.8)
+    ax.axhline(60, ls=":", color="0.5", lw=0.8)
+    ax.axhline(50, ls=":", color="0.7", lw=0.8)
+    ax.set_xlabel("disk margin, both actuator commands at once (symmetric)")
+    ax.set_ylabel("RMS reduction (%)")
+    ax.set_title(f"Fig. 8  performance against guaranteed margin on the {PLANT}\n"
+                 "(behind first-order actuators; travel and force limits not held)",
+                 fontsize=9)
+    ax.legend(loc="lower right", fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, sink)
+    plt.close(fig)
+
+
 FIGURES = ("fig2_vertical_acceleration.png", "fig3_pitch_acceleration.png",
            "fig4_psd_centre.png", "fig5_response_vertical.png", "fig6_response_pitch.png",
-           "fig7_trade_off.png")
+           "fig7_trade_off.png", "fig8_margin_trade_off.png")
 
 
 def render_figures(c: Comparison) -> dict[str, bytes]:
@@ -133,4 +167,5 @@ def render_figures(c: Comparison) -> dict[str, bytes]:
     _bode(c, "pitch_acc", "rad/(m s²)", "Frequency response: track (wheel 1) to pitch "
           "acceleration", s[4])
     _front(c, s[5])
+    _margin_front(c, s[6])
     return {name: sink.getvalue() for name, sink in sinks.items()}

@@ -22,7 +22,8 @@ from flexrail.runtime.control.tune import margins_of
 from flexrail.runtime.plant.actuator import judged_rms
 from flexrail.runtime.plant.blocks import LinearController
 
-__all__ = ["RobustnessRow", "robustness_rows", "format_robustness", "robustness_document"]
+__all__ = ["RobustnessRow", "robustness_rows", "format_robustness", "robustness_document",
+           "MarginPoint", "margin_trade_off", "LTR_Q_FAMILY"]
 
 
 @dataclass(frozen=True)
@@ -125,3 +126,52 @@ def robustness_document(rows: list[RobustnessRow], bandwidth_hz: float) -> dict[
                 "stable_bandwidth_hz": [num(r.bandwidth.min_hz), num(r.bandwidth.max_hz)],
                 "stable_with_ideal_actuator": r.bandwidth.ideal_stable}
                 for r in rows}}
+
+
+LTR_Q_FAMILY = (50.0, 100.0, 300.0, 600.0, 1138.0, 1800.0, 3000.0)   # N s^1/2
+
+
+@dataclass(frozen=True)
+class MarginPoint:
+    """One LQG/LTR design of the family: its LTR noise and what it gives behind the
+    actuators (None figures where its loop is unstable)."""
+
+    ltr_q: float
+    loop_at_a_time: float          # the smaller disk margin of the two commands
+    simultaneous: float            # both commands at once (mu)
+    az_center: float | None        # % reduction on the exact-delay plant
+    pitch_acc: float | None
+
+
+def margin_trade_off(params, sys, bandwidth_hz: float, family=LTR_Q_FAMILY
+                     ) -> list[MarginPoint]:
+    """Fig. 8's points: the LQG/LTR weights of ``params`` (or of ``presets/ltr_20hz.toml``
+    where ``params`` has the paper's LQG) with the LTR noise q of ``family``, each judged
+    behind actuators of ``bandwidth_hz``: how much performance each unit of guaranteed
+    margin costs (the travel and force limits are not held along the family)."""
+    from dataclasses import replace
+
+    from flexrail.params import load_parameters, preset_path
+    from flexrail.runtime.control.design import design_controller
+    base = params if params.lqg.ltr_q > 0 else load_parameters(preset_path("ltr_20hz"))
+    base = replace(base, vehicle=params.vehicle, V=params.V, spectrum=params.spectrum,
+                   actuator_bandwidth_hz=bandwidth_hz)
+    veh, trk = sys.exact_vehicle(), sys.track
+    passive = judged_rms(veh, trk, None, None, None).rms
+    out = []
+    for q in family:
+        p = replace(base, lqg=replace(base.lqg, ltr_q=float(q)))
+        try:
+            ctrl = design_controller(p, sys, None).continuous
+        except FlexrailError:
+            continue
+        dm = disk_margins(input_loop(veh, ctrl, bandwidth_hz))
+        try:
+            active = judged_rms(veh, trk, ctrl, p.lqg.sensor_noise, bandwidth_hz).rms
+            az = 100.0 * (1.0 - active["az_center"] / passive["az_center"])
+            pitch = 100.0 * (1.0 - active["pitch_acc"] / passive["pitch_acc"])
+        except FlexrailError:
+            az = pitch = None
+        out.append(MarginPoint(float(q), dm.smallest_loop_at_a_time, dm.simultaneous, az,
+                               pitch))
+    return out
