@@ -50,23 +50,55 @@ def corner_parameters(base, payload: float, factors: dict[str, float]):
     return load_parameters(None, over)
 
 
+def corner_points():
+    """The 96 corners: payload {0, 0.5, 1} x each varied parameter x {0.8, 1.2}."""
+    return [(payload, dict(zip(VARIED, f))) for payload in (0.0, 0.5, 1.0)
+            for f in itertools.product((0.8, 1.2), repeat=len(VARIED))]
+
+
+def lhs_points(n: int = 200, seed: int = 1):
+    """``n`` Latin-hypercube draws inside the corners' box (payload 0-1, factors 0.8-1.2)."""
+    from scipy.stats import qmc
+    u = qmc.LatinHypercube(d=1 + len(VARIED), seed=seed).random(n)
+    return [(float(r[0]), {k: 0.8 + 0.4 * float(x) for k, x in zip(VARIED, r[1:])})
+            for r in u]
+
+
+def count(model, base, ctrl, points) -> tuple[int, int, list]:
+    """(stable, meeting every target, [(point, az_center reduction or None)]) over
+    ``points``, behind the 20 Hz actuators, each point's own passive the reference."""
+    stable = meets = 0
+    seen = []
+    lagged = with_actuator_lag(ctrl, BANDWIDTH_HZ)
+    for payload, factors in points:
+        p = corner_parameters(base, payload, factors)
+        s = systems(model, p)
+        v = s.exact_vehicle()
+        if not input_loop(v, ctrl, BANDWIDTH_HZ).is_stable():
+            seen.append(((payload, factors), None))
+            continue
+        stable += 1
+        passive = exact_rms(v, s.track, estimate_error=False).rms
+        active = exact_rms(v, s.track, lagged, p.lqg.sensor_noise, estimate_error=False).rms
+        meets += all(x > 0 for x in target_margins(passive, active).values())
+        seen.append(((payload, factors), 100 * (1 - active["az_center"] / passive["az_center"])))
+    return stable, meets, seen
+
+
 def corners(model, base, ctrl) -> tuple[int, int]:
     """(stable, meeting every target) over the 96 corners."""
-    stable = meets = 0
-    lagged = with_actuator_lag(ctrl, BANDWIDTH_HZ)
-    for payload in (0.0, 0.5, 1.0):
-        for f in itertools.product((0.8, 1.2), repeat=len(VARIED)):
-            p = corner_parameters(base, payload, dict(zip(VARIED, f)))
-            s = systems(model, p)
-            v = s.exact_vehicle()
-            if not input_loop(v, ctrl, BANDWIDTH_HZ).is_stable():
-                continue
-            stable += 1
-            passive = exact_rms(v, s.track, estimate_error=False).rms
-            active = exact_rms(v, s.track, lagged, p.lqg.sensor_noise,
-                               estimate_error=False).rms
-            meets += all(x > 0 for x in target_margins(passive, active).values())
+    stable, meets, _ = count(model, base, ctrl, corner_points())
     return stable, meets
+
+
+def limiting_parameter(seen) -> str:
+    """Which varied quantity moves az_center most over the draws (correlation)."""
+    rows = [(pt, az) for pt, az in seen if az is not None]
+    az = np.array([a for _, a in rows])
+    cols = {"payload": np.array([pt[0] for pt, _ in rows])}
+    cols.update({k: np.array([pt[1][k] for pt, _ in rows]) for k in VARIED})
+    corr = {k: float(np.corrcoef(x, az)[0, 1]) for k, x in cols.items()}
+    return ", ".join(f"{k} {r:+.2f}" for k, r in sorted(corr.items(), key=lambda kv: -abs(kv[1])))
 
 
 def python_control_margins(loop):
@@ -105,6 +137,9 @@ def main() -> None:
         t0 = time.perf_counter()
         stable, meets = corners(model, base, c)
         t_corners = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        lhs_stable, lhs_meets, seen = count(model, base, c, lhs_points())
+        t_lhs = time.perf_counter() - t0
     print(f"LQG/LTR design (continuous + 1 ms): {t_design:.3f} s, "
           f"{c.n_states} / {design.discrete.n_states} states")
     print(f"disk margins, one evaluation ({CONTINUOUS_OMEGA.size} frequencies + refinement, "
@@ -122,6 +157,10 @@ def main() -> None:
           f"{stable}/96 stable, {meets}/96 meet every target")
     print(f"robustness report (margins + bandwidth range + 96 corners): "
           f"{t_dm + t_bw + t_corners:.2f} s")
+    print(f"200 Latin-hypercube draws in the same box (seed 1): {t_lhs:.2f} s, "
+          f"{lhs_stable}/200 stable, {lhs_meets}/200 meet every target")
+    print(f"  correlation of the az_center reduction with each quantity: "
+          f"{limiting_parameter(seen)}")
 
 
 if __name__ == "__main__":
