@@ -92,48 +92,46 @@ def _refine(which: str, parts, correction, A, B, Q, R, N, X) -> RiccatiSolution:
     return RiccatiSolution(X, K, rel, steps)
 
 
-def _schur(solver, A, B, Q, R, N):
-    """scipy's Schur-vector solution; where its own balancing of the Hamiltonian pencil
-    makes the eigenvalue reordering fail, the unbalanced pencil (the Newton steps that
-    follow restore the accuracy)."""
+def _solve(kind: str, A, B, Q, R, N, which: str) -> RiccatiSolution:
+    """scipy's Schur-vector solution of the ``kind`` ("continuous" or "discrete") equation,
+    then Newton steps (:func:`_refine`).  Where scipy's balancing of the Hamiltonian
+    pencil makes its eigenvalue reordering fail, the unbalanced pencil: the Newton steps
+    restore the accuracy."""
+    solver, parts, correction, name = _KINDS[kind]
+    N = np.zeros(B.shape) if N is None else np.asarray(N, dtype=float)
+    failure = f"no stabilising solution of the {name}{which} Riccati equation"
     try:
-        return solver(A, B, Q, R, s=N)
-    except (np.linalg.LinAlgError, ValueError):
-        return solver(A, B, Q, R, s=N, balanced=False)
+        try:
+            X = solver(A, B, Q, R, s=N)
+        except (np.linalg.LinAlgError, ValueError):
+            X = solver(A, B, Q, R, s=N, balanced=False)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError(f"{failure} ({exc})") from None
+    if not np.all(np.isfinite(X)):
+        raise DesignError(f"{failure} (non-finite solution)")
+    return _refine(which, parts, correction, A, B, Q, R, N, _sym(X))
+
+
+# solver, residual, Newton correction of the closed loop A_K, and the name in errors:
+# continuous A_K^T dX + dX A_K = -res (scipy solves a X + X a^H = q); discrete
+# A_K^T dX A_K - dX + res = 0 (scipy solves a X a^H - X + q = 0)
+_KINDS = {
+    "continuous": (scipy.linalg.solve_continuous_are, _care_parts,
+                   lambda Acl, res: scipy.linalg.solve_continuous_lyapunov(Acl.T, -res), ""),
+    "discrete": (scipy.linalg.solve_discrete_are, _dare_parts,
+                 lambda Acl, res: scipy.linalg.solve_discrete_lyapunov(Acl.T, res,
+                                                                       method="bilinear"),
+                 "discrete "),
+}
 
 
 def care(A, B, Q, R, N=None, which: str = "regulator") -> RiccatiSolution:
     """Stabilising solution of the continuous algebraic Riccati equation, refined by
     Newton's method (module docstring); ``which`` names it in errors."""
-    N = np.zeros(B.shape) if N is None else np.asarray(N, dtype=float)
-    try:
-        X = _schur(scipy.linalg.solve_continuous_are, A, B, Q, R, N)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise DesignError(f"no stabilising solution of the {which} Riccati equation "
-                          f"({exc})") from None
-    if not np.all(np.isfinite(X)):
-        raise DesignError(f"no stabilising solution of the {which} Riccati equation "
-                          f"(non-finite solution)")
-    # A_K^T dX + dX A_K = -res:  scipy solves a X + X a^H = q
-    return _refine(which, _care_parts,
-                   lambda Acl, res: scipy.linalg.solve_continuous_lyapunov(Acl.T, -res),
-                   A, B, Q, R, N, _sym(X))
+    return _solve("continuous", A, B, Q, R, N, which)
 
 
 def dare(A, B, Q, R, N=None, which: str = "regulator") -> RiccatiSolution:
     """Stabilising solution of the discrete algebraic Riccati equation, refined by
     Newton's method (module docstring); ``which`` names it in errors."""
-    N = np.zeros(B.shape) if N is None else np.asarray(N, dtype=float)
-    try:
-        X = _schur(scipy.linalg.solve_discrete_are, A, B, Q, R, N)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise DesignError(f"no stabilising solution of the discrete {which} Riccati "
-                          f"equation ({exc})") from None
-    if not np.all(np.isfinite(X)):
-        raise DesignError(f"no stabilising solution of the discrete {which} Riccati "
-                          f"equation (non-finite solution)")
-    # A_K^T dX A_K - dX + res = 0:  scipy solves a X a^H - X + q = 0
-    return _refine(which, _dare_parts,
-                   lambda Acl, res: scipy.linalg.solve_discrete_lyapunov(
-                       Acl.T, res, method="bilinear"),
-                   A, B, Q, R, N, _sym(X))
+    return _solve("discrete", A, B, Q, R, N, which)

@@ -137,12 +137,9 @@ def _skyhook(params, model):
 
 def _robustness_document(c) -> dict | None:
     from flexrail.runtime.report.robustness import robustness_document
-    bw = c.params.actuator_bandwidth_hz
-    return robustness_document(c.robustness, bw if math.isfinite(bw) else REAL_ACTUATOR_HZ) \
+    from flexrail.runtime.report.robustness import judged_bandwidth
+    return robustness_document(c.robustness, judged_bandwidth(c.params)) \
         if c.robustness else None
-
-
-REAL_ACTUATOR_HZ = 20.0    # the robustness table's actuators when the judge's are ideal
 
 
 def _robustness(params, sys, design, sky, V) -> list:
@@ -150,21 +147,17 @@ def _robustness(params, sys, design, sky, V) -> list:
     parameter set's, or 20 Hz where it has ideal ones): the LQG/LTR of
     ``presets/ltr_20hz.toml`` beside the paper's LQG, or the paper's LQG of the built-in
     preset beside an LQG/LTR (:mod:`.robustness`)."""
-    from flexrail.params import load_parameters, preset_path
     from flexrail.runtime.control.design import design_controller
-    from flexrail.runtime.report.robustness import robustness_rows
+    from flexrail.runtime.report.robustness import (judged_bandwidth, other_route,
+                                                    robustness_rows)
     ltr = params.lqg.ltr_q > 0
     name = "LQG/LTR (shipped)" if ltr else "LQG (shipped)"
     controllers = {name: design.continuous}
     if design.discrete is not None:
         controllers[f"{name.split()[0]} 1 ms"] = design.discrete
     try:
-        other = load_parameters(None if ltr else preset_path("ltr_20hz"))
-        other = replace(other, vehicle=params.vehicle, V=params.V, spectrum=params.spectrum,
-                        lqg=replace(other.lqg, sensors=params.lqg.sensors,
-                                    sensor_noise=params.lqg.sensor_noise))
-        alt = design_controller(other, sys, design.discrete.dt if design.discrete
-                                is not None else None)
+        alt = design_controller(other_route(params, ltr=not ltr), sys,
+                                design.discrete.dt if design.discrete is not None else None)
         label, short = ("LQG (paper's route)", "LQG") if ltr else ("LQG/LTR, 20 Hz", "LQG/LTR")
         controllers[label] = alt.continuous
         if alt.discrete is not None:
@@ -172,8 +165,7 @@ def _robustness(params, sys, design, sky, V) -> list:
     except FlexrailError:          # another structure (more modes, other sensors)
         pass
     # (the skyhook reads other sensors, az_center among them: not in this table yet)
-    bw = params.actuator_bandwidth_hz
-    return robustness_rows(sys, bw if math.isfinite(bw) else REAL_ACTUATOR_HZ, controllers, V)
+    return robustness_rows(sys, judged_bandwidth(params), controllers, V)
 
 
 def compare(params: Parameters, model: GeneratedModel | None = None,
@@ -234,7 +226,7 @@ def _compare(params, model, settings, progress) -> Comparison:
 
     t0 = time.perf_counter()
     say("robustness behind real actuators: disk margins, "
-        f"actuator bandwidth range, the LQG/LTR design")
+        "actuator bandwidth range, the LQG/LTR design")
     robustness = _robustness(params, sys, design, sky, V)
     step("robustness", t0)
 
@@ -281,12 +273,10 @@ def _compare(params, model, settings, progress) -> Comparison:
         step("front", t0)
     margin_front = []
     if settings.front_points:
-        from flexrail.runtime.report.robustness import margin_trade_off
+        from flexrail.runtime.report.robustness import judged_bandwidth, margin_trade_off
         t0 = time.perf_counter()
         say("performance against guaranteed disk margin (Fig. 8): the LQG/LTR family")
-        bw = params.actuator_bandwidth_hz
-        margin_front = margin_trade_off(params, sys, bw if math.isfinite(bw)
-                                        else REAL_ACTUATOR_HZ)
+        margin_front = margin_trade_off(params, sys, judged_bandwidth(params))
         step("margin_front", t0)
     speeds = []
     if settings.speeds:

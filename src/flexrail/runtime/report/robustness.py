@@ -22,8 +22,32 @@ from flexrail.runtime.control.tune import margins_of
 from flexrail.runtime.plant.actuator import judged_rms
 from flexrail.runtime.plant.blocks import LinearController
 
-__all__ = ["RobustnessRow", "robustness_rows", "format_robustness", "robustness_document",
+__all__ = ["REAL_ACTUATOR_HZ", "judged_bandwidth", "other_route", "RobustnessRow",
+           "robustness_rows", "format_robustness", "robustness_document",
            "MarginPoint", "margin_trade_off", "LTR_Q_FAMILY"]
+
+
+REAL_ACTUATOR_HZ = 20.0    # the table's actuators when the parameter set's are ideal
+
+
+def judged_bandwidth(params) -> float:
+    """The actuators this report puts every controller behind: the parameter set's, or
+    real ones of :data:`REAL_ACTUATOR_HZ` where it has the paper's ideal ones."""
+    bw = params.actuator_bandwidth_hz
+    return bw if math.isfinite(bw) else REAL_ACTUATOR_HZ
+
+
+def other_route(params, ltr: bool):
+    """The shipped preset of one design route at the operating point, vehicle and sensors
+    of ``params``: the LQG/LTR of ``presets/ltr_20hz.toml`` (``ltr``) or the paper's LQG
+    of the built-in preset."""
+    from dataclasses import replace
+
+    from flexrail.params import load_parameters, preset_path
+    other = load_parameters(preset_path("ltr_20hz") if ltr else None)
+    return replace(other, vehicle=params.vehicle, V=params.V, spectrum=params.spectrum,
+                   lqg=replace(other.lqg, sensors=params.lqg.sensors,
+                               sensor_noise=params.lqg.sensor_noise))
 
 
 @dataclass(frozen=True)
@@ -151,11 +175,9 @@ def margin_trade_off(params, sys, bandwidth_hz: float, family=LTR_Q_FAMILY
     margin costs (the travel and force limits are not held along the family)."""
     from dataclasses import replace
 
-    from flexrail.params import load_parameters, preset_path
     from flexrail.runtime.control.design import design_controller
-    base = params if params.lqg.ltr_q > 0 else load_parameters(preset_path("ltr_20hz"))
-    base = replace(base, vehicle=params.vehicle, V=params.V, spectrum=params.spectrum,
-                   actuator_bandwidth_hz=bandwidth_hz)
+    base = params if params.lqg.ltr_q > 0 else other_route(params, ltr=True)
+    base = replace(base, actuator_bandwidth_hz=bandwidth_hz)
     veh, trk = sys.exact_vehicle(), sys.track
     passive = judged_rms(veh, trk, None, None, None).rms
     out = []

@@ -3,8 +3,6 @@ figures beside ours, then the same controller on the Padé design model, labelle
 
 from __future__ import annotations
 
-import math
-
 from flexrail.params import PERFORMANCE_OUTPUTS, SIGNALS
 from flexrail.runtime.report.comparison import PAPER_TABLE_III, PAPER_TABLE_IV, Comparison
 from flexrail.runtime.plant.exact import improvement
@@ -31,8 +29,11 @@ def format_tables(c: Comparison) -> str:
             f"{v:.0e} ({k})" for k, v in c.accuracy.items()) + " of each table's largest "
             "entry (spread under a 1e-15 perturbation of the design model)")
     lines += [""]
+    bw = p.actuator_bandwidth_hz
+    actuators = ("ideal actuators, as the paper's" if bw == float("inf")
+                 else f"first-order actuators of {bw:g} Hz")
     lines += ["Table III  RMS responses on the EXACT-DELAY plant (wheel delays e^-s*zeta exact;"
-              " method error " + ", ".join(f"{LABELS[k]} {c.error[k]:.0e}" for k in cases) + ")"]
+              f" {actuators}; method error " + ", ".join(f"{LABELS[k]} {c.error[k]:.0e}" for k in cases) + ")"]
     head = f"{'output':<14}{'unit':<8}" + "".join(f"{LABELS[k]:>11}" for k in cases)
     head += "".join(f"{'% ' + LABELS[k]:>12}" for k in cases if k != "passive")
     lines += [head + "  | paper: passive active    %"]
@@ -85,10 +86,8 @@ def format_tables(c: Comparison) -> str:
                          f"{'met' if r.retuned_meets else 'MISSED':>9}")
     if c.robustness:
         from flexrail.runtime.report.robustness import format_robustness
-        from flexrail.runtime.report.comparison import REAL_ACTUATOR_HZ
-        bw = p.actuator_bandwidth_hz
-        lines += ["", format_robustness(c.robustness, bw if math.isfinite(bw)
-                                        else REAL_ACTUATOR_HZ)]
+        from flexrail.runtime.report.robustness import judged_bandwidth
+        lines += ["", format_robustness(c.robustness, judged_bandwidth(p))]
     for note in c.notes:
         lines.append(f"note: {note}")
     return "\n".join(lines)
