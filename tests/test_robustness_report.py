@@ -127,3 +127,49 @@ def test_loop_transfer_recovery_buys_margin_as_q_grows(case):
     rows = robustness_rows(s, 20.0, {"ltr": robust.continuous}, design.sensor_noise)
     assert pts[1138.0].simultaneous == pytest.approx(rows[0].margins.simultaneous, rel=1e-9)
     assert pts[1138.0].az_center == pytest.approx(rows[0].improvement["az_center"], rel=1e-9)
+
+
+@pytest.mark.parametrize("ideal", [False, True])
+def test_a_current_estimator_loop_is_the_one_python_control_closes(case, ideal):
+    """sampled_data_loop with Dd != 0 against python-control's discrete feedback of the
+    same blocks (its algebraic loop solved by python-control), on the design model with
+    the actuators (D1 = 0) and on the ideal-actuator one (D1 != 0 from the forces):
+    the closed-loop poles and the stationary RMS of the forces."""
+    import scipy.linalg
+    from flexrail.runtime.control.design import design_plant
+    from flexrail.runtime.control.discrete import DiscreteLQG, sampled_data_loop
+    from flexrail.runtime.plant.simulate import zoh_discretise
+    p, s, design, robust = case
+    k = robust.discrete
+    plant = design_plant(s, 12) if ideal else robust.plant
+    assert np.any(plant.D1) == ideal
+    dl = DiscreteLQG(k.A, k.B, k.C, k.D, k.dt, k.sensors, k.actuators, k.states,
+                     weights={"V": design.sensor_noise})
+    loop = sampled_data_loop(plant, dl)
+    q, r = plant.Bw.shape[1], plant.C1.shape[0]
+    Phi, G = zoh_discretise(plant.A, np.hstack([plant.Bw, plant.Bu]), k.dt)
+    # plant inputs [gamma, theta, u] -> outputs [y (theta added); u passed through]
+    n, m = Phi.shape[0], plant.Bu.shape[1]
+    P = control.ss(Phi, np.hstack([G[:, :q], np.zeros((n, r)), G[:, q:]]),
+                   np.vstack([plant.C1, np.zeros((m, n))]),
+                   np.block([[np.zeros((r, q)), np.eye(r), plant.D1],
+                             [np.zeros((m, q + r)), np.eye(m)]]), k.dt)
+    # the controller reads y and adds u = Cd xc + Dd y to the plant's u input; python-
+    # control solves the algebraic loop of Dd and D1 itself
+    K = control.ss(k.A, np.hstack([k.B, np.zeros((k.A.shape[0], m))]),
+                   np.vstack([np.zeros((q + r, k.A.shape[0])), k.C]),
+                   np.block([[np.zeros((q + r, r + m))], [k.D, np.zeros((m, m))]]), k.dt)
+    cl = control.feedback(P, K, sign=1)
+    cl = control.ss(cl.A, cl.B[:, :q + r], cl.C[r:], cl.D[r:, :q + r], k.dt)   # to u
+    # the poles, paired (the loop's light modes are sensitive at ~1e-9)
+    got, want = np.linalg.eigvals(loop.A), np.linalg.eigvals(cl.A)
+    assert max(np.min(np.abs(want - z)) for z in got) < 1e-6
+    cov = loop.noise_covariance
+    # python-control's realisation, balanced (unbalanced the Lyapunov residual is ~1e-6)
+    _, (t, _) = scipy.linalg.matrix_balance(cl.A, permute=False, separate=True)
+    A, B, C = cl.A / t[:, None] * t[None, :], cl.B / t[:, None], cl.C * t[None, :]
+    X = scipy.linalg.solve_discrete_lyapunov(A, B @ cov @ B.T)
+    assert np.abs(A @ X @ A.T - X + B @ cov @ B.T).max() < 1e-12 * np.abs(X).max()
+    u_var = np.diag(C @ X @ C.T + cl.D @ cov @ cl.D.T)
+    rms = loop.stationary_rms()
+    assert [rms["u1"], rms["u2"]] == pytest.approx(np.sqrt(u_var).tolist(), rel=1e-8)

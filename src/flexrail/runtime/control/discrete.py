@@ -263,9 +263,13 @@ class SampledDataLoop:
         if rho >= 1.0:
             raise DesignError(f"the sampled-data closed loop at dt = {self.dt:g} s is unstable "
                               f"(spectral radius {rho:.6g} >= 1): no stationary RMS")
-        P = scipy.linalg.solve_discrete_lyapunov(self.A, self.B @ self.noise_covariance
-                                                 @ self.B.T)
-        Y = self.C @ (0.5 * (P + P.T)) @ self.C.T
+        # in LAPACK's balanced coordinates (a power-of-two similarity, exact): unbalanced,
+        # a loop of lightly damped modes and fast estimator states keeps a residual of
+        # ~1e-6 and its force RMS is 1e-4 off
+        _, (t, _) = scipy.linalg.matrix_balance(self.A, permute=False, separate=True)
+        A, B, C = self.A / t[:, None] * t[None, :], self.B / t[:, None], self.C * t[None, :]
+        P = scipy.linalg.solve_discrete_lyapunov(A, B @ self.noise_covariance @ B.T)
+        Y = C @ (0.5 * (P + P.T)) @ C.T
         if self.D_noise is not None:
             Y = Y + self.D_noise @ self.noise_covariance @ self.D_noise.T
         return {n: float(np.sqrt(max(v, 0.0))) for n, v in zip(self.outputs, np.diag(Y))}
