@@ -74,6 +74,11 @@ class ModelIR:
     # any-order Padé models from these, so the physics is derived once (DESIGN.md).
     track: SystemIR | None = None
     pade_coefficients: tuple[tuple[tuple[float, ...], tuple[float, ...]], ...] = ()
+    # the actuators between the commands u_c and the forces u (flexrail.derive.actuator):
+    # f' = Aa f + Ba u_c, u = Ca f, numbers at the preset's bandwidth (none when it is the
+    # ideal actuator, inf)
+    actuator: SystemIR | None = None
+    actuator_bandwidth_hz: float = float("inf")
 
     def to_context(self) -> dict[str, Any]:
         """Sorted, JSON-safe context for the templates, with ``content_hash``.
@@ -106,6 +111,10 @@ class ModelIR:
             "pade_coefficients": [{"order": n, "num": list(num), "den": list(den)}
                                   for n, (num, den) in enumerate(self.pade_coefficients,
                                                                  start=1)],
+            "actuator": None if self.actuator is None else system(self.actuator),
+            # JSON has no infinity: the ideal actuator is the string "inf"
+            "actuator_bandwidth_hz": ("inf" if self.actuator_bandwidth_hz == float("inf")
+                                      else self.actuator_bandwidth_hz),
         }
         ctx = json.loads(json.dumps(ctx, sort_keys=True))
         ctx["content_hash"] = content_hash(ctx)

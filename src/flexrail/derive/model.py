@@ -6,7 +6,10 @@ import numpy as np
 import sympy as sp
 
 from flexrail import __version__
+import math
+
 from flexrail.derive import beam, codegen, track
+from flexrail.derive.actuator import BANDWIDTH, actuator_equation, actuator_model
 from flexrail.derive.equations import derivation_equations
 from flexrail.derive.vehicle import ACTUATORS, WHEELS, VehicleModel
 from flexrail.ir import ModeInfo, ModelIR, ParameterInfo, SystemIR
@@ -89,9 +92,22 @@ def build_model(params: Parameters) -> ModelIR:
         for s in schema)
     spectrum = {"name": params.spectrum.name, "source": params.spectrum.source,
                 "speed_kmh": params.speed_kmh}
-    equations = derivation_equations(vm, tm, mats, values)
+    # the actuators (DESIGN.md: part of the vehicle model), evaluated at the preset's
+    # bandwidth; the ideal actuator (inf) has no states and no numbers
+    am = actuator_model(len(ACTUATORS))
+    bandwidth = float(params.actuator_bandwidth_hz)
+    act_values = {} if math.isinf(bandwidth) else {BANDWIDTH: bandwidth}
+    act_mats = {"Aa": am.Aa, "Ba": am.Ba, "Ca": am.Ca}
+    program = codegen.matrix_program((BANDWIDTH,), (), act_mats)
+    act_sys = SystemIR(tuple(f"force_{u}" for u in ACTUATORS), {"Ba": ACTUATORS},
+                       {"Ca": tuple(f"force_{u}" for u in ACTUATORS)},
+                       _numeric(act_mats, (), act_values) if act_values else {},
+                       {lang: codegen.print_program(program, lang) for lang in LANGUAGES},
+                       (BANDWIDTH,))
+    equations = derivation_equations(vm, tm, mats, values) + (actuator_equation(am),)
     return ModelIR(__version__, params.name, params.modes, params.pade_order, spectrum, pinfo,
-                   tuple(modes), vehicle, combined, W, W_code, equations, track_sys, pade)
+                   tuple(modes), vehicle, combined, W, W_code, equations, track_sys, pade,
+                   act_sys, bandwidth)
 
 
 __all__ = ["build_model"]

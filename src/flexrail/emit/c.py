@@ -54,7 +54,7 @@ _C_KEYWORDS = frozenset("""
 # local names the templates use beside the parameters and temporaries
 _LOCALS = frozenset("""
     p x zw zw_dot u gamma_noise xdot A B1 B2 B3 C1 D1 C2 D W rc k
-    xv zwv zwdv uv
+    xv zwv zwdv uv f uc fdot fv ucv Aa Ba Ca
     """.split())
 
 # Which argument of the derivative multiplies which input matrix (eqs 16 and 19).
@@ -187,11 +187,18 @@ def c_model(ctx: Mapping, prefix: str = DEFAULT_PREFIX) -> dict[str, Any]:
         "complete_derivatives": _derivative_function(ccode, cmats, _COMPLETE_VECTORS,
                                                      dims["NXC"], groups, True),
     }
+    actuator = _actuator(ctx, dims, prefix)
+    if actuator is not None:
+        functions.update(actuator["functions"])
+        dims["NA"] = actuator["dims"]
+        dim_lines.append({"macro": "NA", "value": dims["NA"],
+                          "comment": "actuator states (the forces f; u = Ca f)"})
     errors = ([{"macro": "OK", "message": "flexrail: no error"}]
               + [{"macro": p["macro"], "message": p["message"]} for p in params]
               + [{"macro": g["macro"], "message": g["message"]} for g in GEOMETRY]
               + [{"macro": "E_NULL",
-                  "message": "a required pointer argument is NULL"}])
+                  "message": "a required pointer argument is NULL"}]
+              + ([] if actuator is None else [actuator["error"]]))
     for code, e in enumerate(errors):
         e["code"] = code
         e["message"] = c_string(e["message"])
@@ -216,7 +223,51 @@ def c_model(ctx: Mapping, prefix: str = DEFAULT_PREFIX) -> dict[str, Any]:
         "vehicle_params": [p for p in params if p["group"] == "vehicle"],
         "track_params": [p for p in params if p["group"] == "track"],
         "geometry": list(GEOMETRY), "errors": errors, "name_tables": name_tables,
-        "functions": functions,
+        "functions": functions, "actuator": actuator,
+    }
+
+
+def _actuator(ctx: Mapping, dims: Mapping[str, int], prefix: str) -> dict[str, Any] | None:
+    """The C of the actuator block (flexrail.derive.actuator): its two functions, its
+    dimension, its status code and the preset's bandwidth (None: the ideal actuator)."""
+    act = ctx.get("actuator")
+    if not act:
+        return None
+    code = act["code"]["c"]
+    if code["parameters"] != ["actuator_bandwidth_hz"]:
+        raise FlexrailError(f"the actuator program reads {code['parameters']}, expected "
+                            "actuator_bandwidth_hz alone")
+    mats = {m["name"]: m for m in code["matrices"]}
+    na = len(act["states"])
+    shapes = {"Aa": ("NA", "NA"), "Ba": ("NA", "NU"), "Ca": ("NU", "NA")}
+    sizes = {"NA": na, "NU": dims["NU"]}
+    for name, (r, c) in shapes.items():
+        if (mats[name]["rows"], mats[name]["cols"]) != (sizes[r], sizes[c]):
+            raise FlexrailError(f"actuator matrix {name} is {mats[name]['rows']}x"
+                                f"{mats[name]['cols']}, expected {r} x {c}")
+    _check_program(code, "actuator", prefix)
+    spec_low, spec_high = 0.1, 1e5
+    for p in ctx["parameters"]:
+        if p["name"] == "actuator_bandwidth_hz":
+            spec_low, spec_high = float(p["low"]), float(p["high"])
+    bw = ctx.get("actuator_bandwidth_hz", "inf")
+    return {
+        "dims": na,
+        "bandwidth": None if bw == "inf" else _literal(float(bw)),
+        "test": (f"isfinite(actuator_bandwidth_hz) && actuator_bandwidth_hz >= "
+                 f"{_literal(spec_low)} && actuator_bandwidth_hz <= {_literal(spec_high)}"),
+        "low": f"{spec_low:g}", "high": f"{spec_high:g}",
+        "error": {"macro": "E_ACTUATOR_BANDWIDTH_HZ",
+                  "message": f"parameter 'actuator_bandwidth_hz' (bandwidth of each "
+                             f"actuator's first-order lag) must be a finite number in "
+                             f"[{spec_low:g}, {spec_high:g}] (Hz); the ideal actuator "
+                             f"(inf) has no actuator block"},
+        "functions": {
+            "actuator_state_space": _matrix_function(code, mats, ("Aa", "Ba", "Ca"), shapes,
+                                                     {}, False),
+            "actuator_derivatives": _derivative_function(code, mats, {"Aa": "fv", "Ba": "ucv"},
+                                                         na, {}, False),
+        },
     }
 
 

@@ -23,7 +23,7 @@ def _compact(text: str) -> str:
 def model_document(ctx: Mapping) -> dict[str, Any]:
     """The model.json document, keys in DESIGN's order."""
     veh, comb = ctx["vehicle"], ctx["combined"]
-    return {
+    doc = {
         "_generated": header(ctx),
         "format": ctx["format"],
         "generator": {"version": ctx["version"], "content_hash": ctx["content_hash"]},
@@ -45,6 +45,16 @@ def model_document(ctx: Mapping) -> dict[str, Any]:
             "matrices": {k: comb["matrices"][k] for k in ("A", "B1", "B2", "C1", "D1", "C2", "D")},
         },
     }
+    act = ctx.get("actuator")
+    if act:
+        # between the commands and the forces (DESIGN.md): f' = Aa f + Ba u_c, u = Ca f
+        doc["actuator"] = {
+            "bandwidth_hz": ctx["actuator_bandwidth_hz"],
+            "states": act["states"], "inputs": act["inputs"], "outputs": act["outputs"],
+            "matrices": {k: act["matrices"][k] for k in ("Aa", "Ba", "Ca")
+                         if k in act["matrices"]},
+        }
+    return doc
 
 
 def render(ctx: Mapping) -> dict[str, str]:

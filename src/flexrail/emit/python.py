@@ -21,6 +21,14 @@ def render(ctx: Mapping) -> dict[str, str]:
              "doc": "The track blocks of (17)-(18) at ``params``: the shaping filter "
                     "(Af, Bf from gamma, Cf giving z_w1 and its rate), the wheel delays "
                     "zeta (1 x 4, s) and the white-noise intensity W."})
+    if ctx.get("actuator"):
+        functions.append(
+            {"name": "actuator_blocks", "code": ctx["actuator"]["code"]["python"],
+             "noise": False,
+             "doc": "The actuators at ``params['actuator_bandwidth_hz']`` (a finite "
+                    "bandwidth, Hz): force f' = Aa f + Ba u_c from the commands u_c, "
+                    "u = Ca f (flexrail.derive.actuator; the ideal actuator, inf, has no "
+                    "block)."})
     text = render_template("flexrail_model.py.j2", header=header(ctx), functions=functions,
                            **{**ctx, "noise_intensity_code": ctx["noise_intensity_code"]["python"]})
     init = render_template("__init__.py.j2", header=header(ctx), **ctx)

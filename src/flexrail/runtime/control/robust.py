@@ -44,7 +44,7 @@ from flexrail.runtime.control.design_model import (DEFAULT_DT, continuous_contro
 from flexrail.runtime.control.lqg import LQGDesign, design_lqg
 from flexrail.runtime.control.scaling import Scaling
 from flexrail.runtime.model import VehicleSystems
-from flexrail.runtime.plant.actuator import actuator_rate, is_ideal
+from flexrail.runtime.plant.actuator import actuator_block, is_ideal
 from flexrail.runtime.plant.blocks import LinearController
 from flexrail.runtime.plant.system import Plant
 
@@ -107,30 +107,32 @@ def actuator_design_model(plant: Plant, n_vehicle: int, bandwidth_hz: float) -> 
 
     .. math::
 
-        A_a = \\begin{bmatrix} A_x & B_x & A_{xw} \\\\ 0 & -\\omega_a I & 0 \\\\
-        0 & 0 & A_w\\end{bmatrix},\\quad B_{u,a} = \\begin{bmatrix} 0 \\\\ \\omega_a I
-        \\\\ 0\\end{bmatrix},\\quad C_{1,a} = [C_{1x}\\ D_1\\ C_{1w}],\\quad
-        C_{2,a} = [C_{2x}\\ D\\ C_{2w}].
+        A_a = \\begin{bmatrix} A_x & B_x C_a & A_{xw} \\\\ 0 & A_a & 0 \\\\
+        0 & 0 & A_w\\end{bmatrix},\\quad B_{u,a} = \\begin{bmatrix} 0 \\\\ B_a
+        \\\\ 0\\end{bmatrix},\\quad C_{1,a} = [C_{1x}\\ D_1 C_a\\ C_{1w}],\\quad
+        C_{2,a} = [C_{2x}\\ D C_a\\ C_{2w}]
+
+    with the generated actuator block (:func:`flexrail.runtime.plant.actuator.actuator_block`).
     """
     if is_ideal(bandwidth_hz):      # the paper's ideal actuator: the plant as it is
         return plant
-    wa = actuator_rate(bandwidth_hz)
+    act = actuator_block(bandwidth_hz, plant.Bu.shape[1])
     A, Bu, Bw = plant.A, plant.Bu, plant.Bw
-    n, m, nv = A.shape[0], Bu.shape[1], int(n_vehicle)
+    n, m, nv, na = A.shape[0], Bu.shape[1], int(n_vehicle), act.n_states
     if np.any(Bu[nv:]):
         raise DesignError("the design model's track states are moved by the forces: "
                           "n_vehicle does not split vehicle and track")
-    iv, it, f = slice(0, nv), slice(nv, n), slice(nv, nv + m)
-    Aa = np.zeros((n + m, n + m))
-    Aa[iv, iv], Aa[iv, f], Aa[iv, nv + m:] = A[iv, iv], Bu[iv], A[iv, it]
-    Aa[f, f] = -wa * np.eye(m)
-    Aa[nv + m:, iv], Aa[nv + m:, nv + m:] = A[it, iv], A[it, it]
-    Bua = np.zeros((n + m, m))
-    Bua[f] = wa * np.eye(m)
-    Bwa = np.vstack([Bw[iv], np.zeros((m, Bw.shape[1])), Bw[it]])
+    iv, it, f = slice(0, nv), slice(nv, n), slice(nv, nv + na)
+    Aa = np.zeros((n + na, n + na))
+    Aa[iv, iv], Aa[iv, f], Aa[iv, nv + na:] = A[iv, iv], Bu[iv] @ act.Ca, A[iv, it]
+    Aa[f, f] = act.Aa
+    Aa[nv + na:, iv], Aa[nv + na:, nv + na:] = A[it, iv], A[it, it]
+    Bua = np.zeros((n + na, m))
+    Bua[f] = act.Ba
+    Bwa = np.vstack([Bw[iv], np.zeros((na, Bw.shape[1])), Bw[it]])
 
     def cols(C, D):
-        return np.hstack([C[:, iv], D, C[:, it]])
+        return np.hstack([C[:, iv], D @ act.Ca, C[:, it]])
     states = plant.states[:nv] + tuple(f"force_{u}" for u in plant.control_inputs) + \
         plant.states[nv:]
     return Plant(A=Aa, Bw=Bwa, Bu=Bua, C1=cols(plant.C1, plant.D1),
