@@ -100,6 +100,7 @@ static void example_matvec(const double *M, int rows, int cols, const double *v,
         out[i] = s;
     }
 }
+#define EXAMPLE_NS FLEXRAIL_NXC
 
 /* One classical Runge-Kutta step of eq. (19) with gamma and u held over the step. */
 static int example_rk4(const flexrail_params *p, double *x, double gamma_noise,
@@ -157,7 +158,6 @@ static long example_check_controller(double dt)
     }
     return hold;
 }
-
 /* RMS of z and u over `duration` seconds from x = 0, passive or (controlled != 0) with
  * the LQG controller sampled every `hold` steps; returns a status. */
 static int example_simulate(const flexrail_params *p, double duration, double dt,
@@ -169,7 +169,7 @@ static int example_simulate(const flexrail_params *p, double duration, double dt
     flexrail_lqg_state lqg;
     example_rng sensor_rng;
     double C2[FLEXRAIL_NZ * FLEXRAIL_NXC], D[FLEXRAIL_NZ * FLEXRAIL_NU];
-    double x[FLEXRAIL_NXC] = {0.0}, u[FLEXRAIL_NU] = {0.0};
+    double x[EXAMPLE_NS] = {0.0}, u[FLEXRAIL_NU] = {0.0};
     double z[FLEXRAIL_NZ], sum_z[FLEXRAIL_NZ] = {0.0}, sum_u[FLEXRAIL_NU] = {0.0};
     double W, sigma;
     long n, k;
