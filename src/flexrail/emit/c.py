@@ -110,7 +110,13 @@ def render(ctx: Mapping, controller: Mapping | None = None,
     names = prefixes(prefix)
     model = c_model(ctx, prefix)
     lqg = None if controller is None else {
-        "design_hash": controller["design_hash"], "dt": f"{float(controller['dt']):g}"}
+        "design_hash": controller["design_hash"], "dt": f"{float(controller['dt']):g}",
+        "feedthrough": any(v != 0.0 for row in controller["matrices"]["Dd"] for v in row)}
+    act = model.get("actuator")
+    if lqg is not None and lqg["feedthrough"] and not (act and act["bandwidth"]):
+        raise FlexrailError("a controller with feed-through (Dd != 0) needs actuators with a "
+                            "finite bandwidth in the model: with the ideal actuator its "
+                            "loop through D1 would be algebraic")
     return {out.format(prefix=prefix): render_template(
                 template, header=header(ctx, comment=comment), lqg=lqg, **names, **model)
             for template, out, comment in FILES}

@@ -97,7 +97,7 @@ DEFAULT_ROBUST_WEIGHTS = RobustWeights(
     Q=(("az_center", 2.03), ("pitch_acc", 786.4), ("travel_front", 1.616e5),
        ("travel_rear", 6.772e4), ("az_front", 1.965e-3), ("az_rear", 1.965e-3)),
     R=(2.316e-9, 2.46e-10), kalman_noise_scale=3.703, ltr_q=1138.0,
-    ltr_q_discrete_factor=1.065, bending_noise=9.436e-6, actuator_bandwidth_hz=20.0,
+    ltr_q_discrete_factor=1.0, bending_noise=9.436e-6, actuator_bandwidth_hz=20.0,
     design_pade_order=12)
 
 

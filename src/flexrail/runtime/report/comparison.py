@@ -144,9 +144,9 @@ def _robustness_document(c) -> dict | None:
 
 def _robustness(params, sys, design, sky, V) -> list:
     """The shipped controller and the other design route behind real actuators (the
-    parameter set's, or 20 Hz where it has ideal ones): the LQG/LTR of
-    ``presets/ltr_20hz.toml`` beside the paper's LQG, or the paper's LQG of the built-in
-    preset beside an LQG/LTR (:mod:`.robustness`)."""
+    parameter set's, or 20 Hz where it has ideal ones): the LQG/LTR of the built-in
+    preset beside the paper's LQG of ``presets/paper_lqg.toml``, or the other way round
+    (:mod:`.robustness`)."""
     from flexrail.runtime.control.design import design_controller
     from flexrail.runtime.report.robustness import (judged_bandwidth, other_route,
                                                     robustness_rows)
@@ -158,7 +158,8 @@ def _robustness(params, sys, design, sky, V) -> list:
     try:
         alt = design_controller(other_route(params, ltr=not ltr), sys,
                                 design.discrete.dt if design.discrete is not None else None)
-        label, short = ("LQG (paper's route)", "LQG") if ltr else ("LQG/LTR, 20 Hz", "LQG/LTR")
+        label, short = (("paper's LQG", "LQG") if ltr
+                        else ("LQG/LTR, 20 Hz", "LQG/LTR"))
         controllers[label] = alt.continuous
         if alt.discrete is not None:
             controllers[f"{short} 1 ms"] = alt.discrete

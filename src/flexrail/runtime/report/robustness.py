@@ -39,12 +39,12 @@ def judged_bandwidth(params) -> float:
 
 def other_route(params, ltr: bool):
     """The shipped preset of one design route at the operating point, vehicle and sensors
-    of ``params``: the LQG/LTR of ``presets/ltr_20hz.toml`` (``ltr``) or the paper's LQG
-    of the built-in preset."""
+    of ``params``: the LQG/LTR of the built-in preset (``ltr``) or the paper's LQG of
+    ``presets/paper_lqg.toml``."""
     from dataclasses import replace
 
     from flexrail.params import load_parameters, preset_path
-    other = load_parameters(preset_path("ltr_20hz") if ltr else None)
+    other = load_parameters(None if ltr else preset_path("paper_lqg"))
     return replace(other, vehicle=params.vehicle, V=params.V, spectrum=params.spectrum,
                    lqg=replace(other.lqg, sensors=params.lqg.sensors,
                                sensor_noise=params.lqg.sensor_noise))
@@ -169,7 +169,7 @@ class MarginPoint:
 
 def margin_trade_off(params, sys, bandwidth_hz: float, family=LTR_Q_FAMILY
                      ) -> list[MarginPoint]:
-    """Fig. 8's points: the LQG/LTR weights of ``params`` (or of ``presets/ltr_20hz.toml``
+    """Fig. 8's points: the LQG/LTR weights of ``params`` (or of the built-in preset
     where ``params`` has the paper's LQG) with the LTR noise q of ``family``, each judged
     behind actuators of ``bandwidth_hz``: how much performance each unit of guaranteed
     margin costs (the travel and force limits are not held along the family)."""
