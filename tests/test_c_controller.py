@@ -39,13 +39,25 @@ needs_gcc = pytest.mark.skipif(not GCC, reason="the C tests need gcc")
 # ---------------------------------------------------------------- shared objects
 @lru_cache(maxsize=None)
 def default_design():
-    """(params, model, plant, continuous design) of the default preset, built-in model."""
-    from flexrail.params import load_parameters
+    """(params, model, plant, continuous design) of the paper's LQG route (the
+    continuous-to-discrete export tools), built-in model: presets/paper_lqg.toml."""
+    from flexrail.params import load_parameters, preset_path
     from flexrail.runtime.control.unreduced import design
     from flexrail.runtime.model import load_model, systems
-    params, model = load_parameters(), load_model()
+    params, model = load_parameters(preset_path("paper_lqg")), load_model()
     plant, lqg = design(params, systems(model, params))
     return params, model, plant, lqg
+
+
+def example_plant():
+    """The plant of the generated example: the complete system (19) with the generated
+    Padé-2 delays, behind the preset's actuators (commands in, forces as states)."""
+    from flexrail.params import load_parameters
+    from flexrail.runtime.control.robust import actuator_design_model
+    from flexrail.runtime.model import load_model, systems
+    params = load_parameters()
+    sys_ = systems(load_model(), params)
+    return actuator_design_model(sys_.plant(), len(sys_.states), params.actuator_bandwidth_hz)
 
 
 def c_files(modes: int = 1, pade_order: int = 2) -> dict[str, str]:
@@ -162,8 +174,10 @@ def test_step_and_run_are_the_discrete_system_python_control_simulates():
     tol = 1e-12 * np.abs(want).max()
     np.testing.assert_allclose(dl.run(Y), want, rtol=0, atol=tol)
     x = dl.initial_state()
+    feedthrough = bool(np.any(dl.Dd))
     for k, y in enumerate(Y):
-        np.testing.assert_allclose(dl.output(x), want[k], rtol=0, atol=tol)
+        if not feedthrough:                   # with Dd != 0, u[k] needs y[k]: step() only
+            np.testing.assert_allclose(dl.output(x), want[k], rtol=0, atol=tol)
         u, x = dl.step(x, y)
         np.testing.assert_allclose(u, want[k], rtol=0, atol=tol)
 
@@ -209,8 +223,8 @@ def test_generate_and_export_controller_design_the_same_controller():
     from flexrail.runtime.control.design import design_default
     from flexrail.runtime.control.export import export_design
     from flexrail.runtime.control.unreduced import plant_from_context
-    from flexrail.runtime.model import systems
-    params, model, plant, lqg = default_design()
+    from flexrail.runtime.model import load_model, systems
+    params, model = load_parameters(), load_model()
     exported = export_design(design_default(params, systems(model, params)), model.content_hash)
     assert emitted().design_hash == exported.design_hash
     # the generator's own numbers (model.json's) instead of the module's
@@ -471,8 +485,11 @@ int main(void)
     double y[NY], yc[NY], ua[NU], ub[NU], uc[NU], u0[NU], buf[NY + NU];
     char name[64];
     long k;
-    int i;
+    int i, feedthrough = 0;
 
+    for (i = 0; i < NU * NY; ++i) {
+        if (flexrail_lqg_Dd[i] != 0.0) feedthrough = 1;
+    }
     CHECK(sizeof(flexrail_lqg_state) == NX * sizeof(double));
     CHECK(NY == FLEXRAIL_NY && NU == FLEXRAIL_NU && NX > 0);
     CHECK(strcmp(FLEXRAIL_LQG_MODEL_HASH, FLEXRAIL_CONTENT_HASH) == 0);
@@ -491,7 +508,8 @@ int main(void)
         }
         flexrail_lqg_output(&a, u0);
         flexrail_lqg_step(&a, y, ua);
-        CHECK(memcmp(u0, ua, sizeof ua) == 0);
+        /* without feed-through the output is the u the step returns */
+        if (!feedthrough) CHECK(memcmp(u0, ua, sizeof ua) == 0);
         flexrail_lqg_step(&c, yc, uc);
         flexrail_lqg_step(&b, y, ub);
         CHECK(memcmp(ua, ub, sizeof ua) == 0);
@@ -532,7 +550,6 @@ int main(void)
         strcat(name, flexrail_complete_state_names[i]);
         CHECK(strcmp(flexrail_lqg_state_names[i], name) == 0);
     }
-    for (i = 0; i < NU * NY; ++i) CHECK(flexrail_lqg_Dd[i] == 0.0);
     printf("driver: ok\n");
     return 0;
 }
@@ -642,32 +659,51 @@ def example_replica(duration: float, seed: int, dt: float = 1e-3) -> dict[str, f
     cs = module.complete_system({n: v["value"] for n, v in doc["parameters"].items()})
     A, B1, B2 = cs["A"], cs["B1"][:, 0], cs["B2"]
     C1, D1, C2, D = cs["C1"], cs["D1"], cs["C2"], cs["D"]
+    bw = doc["actuator"]["bandwidth_hz"]
+    if bw != "inf":         # the actuators' states after the plant's: x = [x; f], u = Ca f
+        act = module.actuator_blocks({"actuator_bandwidth_hz": float(bw)})
+        Aa, Ba, Ca = act["Aa"], act["Ba"], act["Ca"]
+        n0, na = A.shape[0], Aa.shape[0]
+        A = np.block([[A, B2 @ Ca], [np.zeros((na, n0)), Aa]])
+        B1 = np.concatenate([B1, np.zeros(na)])
+        B2 = np.vstack([np.zeros((n0, B2.shape[1])), Ba])
+        force = np.hstack([np.zeros((Ca.shape[0], n0)), Ca])
+        C1, C2 = np.hstack([C1, np.zeros((C1.shape[0], na))]), np.hstack([C2, np.zeros((C2.shape[0], na))])
+    else:
+        force = None
     n = int(duration / dt + 0.5)
     hold = int(round(dl.dt / dt))
     track, sensors = ExampleRng(seed), ExampleRng(seed ^ 0xD1B54A32D192ED03)
     sigma = math.sqrt(float(cs["W"]) / dt)
     sigma_theta = [math.sqrt(dl.weights["V"][s] / dl.dt) for s in dl.sensors]
-    x, u, xhat = np.zeros(A.shape[0]), np.zeros(B2.shape[1]), dl.initial_state()
+    x, uc, xhat = np.zeros(A.shape[0]), np.zeros(B2.shape[1]), dl.initial_state()
     sum_z, sum_u = np.zeros(C2.shape[0]), np.zeros(B2.shape[1])
+    feedthrough = bool(np.any(dl.Dd))
 
     def f(x, g, u):
         return A @ x + B1 * g + B2 @ u
 
     for k in range(n):
         g = sigma * track.normal()
+        u = uc if force is None else force @ x              # the force acting now
         if k % hold == 0:
-            u = dl.output(xhat)
+            if not feedthrough:
+                uc = dl.output(xhat)
+                if force is None:
+                    u = uc
             y = C1 @ x + D1 @ u
             for i in range(len(y)):
                 y[i] += sigma_theta[i] * sensors.normal()
-            u, xhat = dl.step(xhat, y)
+            uc, xhat = dl.step(xhat, y)
+            if force is None:
+                u = uc
         z = C2 @ x + D @ u
         sum_z += z * z
         sum_u += u * u
-        k1 = f(x, g, u)
-        k2 = f(x + 0.5 * dt * k1, g, u)
-        k3 = f(x + 0.5 * dt * k2, g, u)
-        k4 = f(x + dt * k3, g, u)
+        k1 = f(x, g, uc)
+        k2 = f(x + 0.5 * dt * k1, g, uc)
+        k3 = f(x + 0.5 * dt * k2, g, uc)
+        k4 = f(x + dt * k3, g, uc)
         x = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     rms = np.sqrt(np.concatenate([sum_z, sum_u]) / n)
     return dict(zip(list(module.OUTPUTS["C2"]) + list(module.INPUTS["B3"]), rms))
@@ -687,12 +723,13 @@ def test_example_rms_matches_the_exact_stationary_rms(example):
     continuous passive vehicle's."""
     from flexrail.runtime.control.discrete import sampled_data_loop
     from flexrail.runtime.plant.simulate import stationary_rms
-    _, _, plant, _ = default_design()
+    plant = example_plant()
     out = _parse_example(run([example, "300", "1"], example.parent).stdout)
     controlled = sampled_data_loop(plant, emitted()).stationary_rms()
     passive = stationary_rms(plant.passive_system(), plant.W)
     for name, want in controlled.items():
-        assert out["controlled"][name] == pytest.approx(want, rel=0.05), name
+        if name in plant.performance:       # (its u1, u2 are the commands, the example's
+            assert out["controlled"][name] == pytest.approx(want, rel=0.05), name  # forces)
     for name in plant.performance:
         assert out["passive"][name] == pytest.approx(passive[name], rel=0.05), name
     # the example's plant has the generated Padé-2 delays, not the exact ones the

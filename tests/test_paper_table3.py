@@ -102,7 +102,7 @@ def test_a_bad_preset_name_is_one_line_and_exit_2(name, capsys):
     assert main(["track-report", "--preset", name]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"'--preset' = '{name}'" in err
-    assert "must be one of e6_shinkansen, ltr_20hz, paper_table3" in err
+    assert "must be one of e6_shinkansen, ltr_20hz, paper_lqg, paper_table3" in err
 
 
 def test_preset_and_params_together_are_refused(tmp_path, capsys):
