@@ -27,6 +27,7 @@ from flexrail.runtime.control.unreduced import design
 from flexrail.runtime.control.design import lqg_weights
 from flexrail.runtime.plant.exact import LinearController, TrackBlocks, Vehicle, exact_rms
 from flexrail.runtime.control.lqg import design_lqg
+from flexrail.params import preset_path
 from flexrail.runtime.model import load_model, systems
 from flexrail.runtime.plant.sampled import sampled_exact_rms
 from flexrail.runtime.plant.simulate import zoh_discretise
@@ -36,7 +37,9 @@ WHEELBASE_DELAY_300 = 0.03     # s, wheel 1 to wheel 2 at 300 km/h (2.5 m)
 
 
 def _setup(*overrides):
-    params = load_parameters(None, list(overrides))
+    # the paper's LQG route (ideal actuators): the sampled evaluators are checked on the
+    # continuous LQG and its zero-order holds
+    params = load_parameters(preset_path("paper_lqg"), list(overrides))
     sys = systems(load_model(), params)
     plant, lqg = design(params, sys)
     veh = sys.exact_vehicle()

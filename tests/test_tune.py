@@ -18,8 +18,9 @@ def test_default_weights_meet_every_target_and_the_tuner_scores_as_run_does():
     margin worked by hand from those RMS values and DESIGN.md's targets."""
     import reference
     from flexrail.runtime.control.design import exogenous_lqr, lqg_controller, lqg_weights
+    from flexrail.params import load_parameters, preset_path
     from flexrail.runtime.report.comparison import Settings
-    params = default_parameters()
+    params = load_parameters(preset_path("paper_lqg"))      # the LQG route, by hand below
     problem = Problem.of(params, load_model())
     ev = evaluate(problem, params.lqg)
     assert ev.worst > 0.0, ev.margins
@@ -140,5 +141,5 @@ def test_on_the_ltr_route_the_tune_scores_the_disk_margins_too():
                                  design_controller(p, problem.sys, None).continuous, 20.0))
     assert 1.0 + m["disk_loop_at_a_time"] == pytest.approx(dm.smallest_loop_at_a_time, rel=1e-2)
     assert 0.8 * (1.0 + m["disk_both"]) == pytest.approx(dm.simultaneous, rel=1e-2)
-    lqg = load_parameters()
+    lqg = load_parameters(preset_path("paper_lqg"))
     assert "disk_both" not in evaluate(Problem.of(lqg), lqg.lqg).margins
