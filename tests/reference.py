@@ -763,3 +763,40 @@ def closed_loop_exact_delay_rms(p: dict, controller, sensors, noise: dict,
     Pn = solve_continuous_lyapunov(Acl, -Bn @ np.diag([noise[s] for s in sensors]) @ Bn.T)
     var += np.diag(Cout @ Pn @ Cout.T)
     return dict(zip(PERFORMANCE_OUTPUTS + ("u1", "u2"), np.sqrt(var)))
+
+
+def lagged(ctrl, bw):
+    """``ctrl`` followed by w/(s + w) on each force, w = 2 pi bw (Hz), written out by hand:
+    states [xc; f], f' = w (C xc + D y - f), u = f.  inf: ``ctrl`` itself."""
+    import math
+
+    import numpy as np
+
+    from flexrail.runtime.plant.blocks import LinearController
+    if bw == math.inf:
+        return ctrl
+    w, nc, m = 2.0 * math.pi * bw, ctrl.A.shape[0], ctrl.C.shape[0]
+    A = np.block([[ctrl.A, np.zeros((nc, m))], [w * ctrl.C, -w * np.eye(m)]])
+    return LinearController(A, np.vstack([ctrl.B, w * ctrl.D]),
+                            np.hstack([np.zeros((m, nc)), np.eye(m)]), np.zeros_like(ctrl.D),
+                            ctrl.sensors, ctrl.actuators)
+
+
+def actuated(v, bw):
+    """The vehicle driven through w/(s + w) lags, w = 2 pi bw (Hz), written out by hand:
+    states [x; f], the commands in, the forces f as the outputs ``u1``, ``u2`` after the
+    vehicle's own performance outputs (whose ``u`` columns become state columns)."""
+    import math
+
+    import numpy as np
+
+    from flexrail.runtime.plant.blocks import Vehicle
+    w, n, m = 2.0 * math.pi * bw, v.A.shape[0], v.B3.shape[1]
+    pad = np.zeros((m, v.B1.shape[1]))
+    C2 = np.vstack([np.hstack([v.C2, v.D]), np.hstack([np.zeros((m, n)), np.eye(m)])])
+    return Vehicle(np.block([[v.A, v.B3], [np.zeros((m, n)), -w * np.eye(m)]]),
+                   np.vstack([v.B1, pad]), np.vstack([v.B2, pad]),
+                   np.vstack([np.zeros((n, m)), w * np.eye(m)]), np.hstack([v.C1, v.D1]),
+                   np.zeros_like(v.D1), C2, np.zeros((C2.shape[0], m)),
+                   v.states + tuple(f"f_{u}" for u in v.actuators), v.sensors,
+                   v.performance + tuple(f"force_{u}" for u in v.actuators), v.actuators)

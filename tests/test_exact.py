@@ -4,10 +4,12 @@ and the shipped controller meets its targets there, read back from its JSON file
 from __future__ import annotations
 
 import json
+import math
 from functools import lru_cache
 
 import numpy as np
 import pytest
+from reference import actuated, lagged
 
 from flexrail.cli import main
 from flexrail.params import load_parameters
@@ -82,8 +84,9 @@ def test_exactly_shifted_simulation_agrees_with_the_exact_rms_within_its_statist
     from flexrail.runtime.plant.simulate import simulate_wheels
     params, model, sys, d = setup()
     veh, trk = sys.exact_vehicle(), sys.track
-    want = exact_rms(veh, trk, d.continuous, d.sensor_noise).rms
-    sim = simulate_wheels(close_loop(veh, d.continuous), trk, d.sensor_noise, 200.0, 1e-3, 11)
+    ctrl = lagged(d.continuous, params.actuator_bandwidth_hz)      # behind its actuators
+    want = exact_rms(veh, trk, ctrl, d.sensor_noise).rms
+    sim = simulate_wheels(close_loop(veh, ctrl), trk, d.sensor_noise, 200.0, 1e-3, 11)
     for name in ("az_center", "pitch_acc", "travel_front", "u1", "u2"):
         x = sim.output(name)
         batches = np.array([np.mean(b ** 2) for b in np.array_split(x, 20)])
@@ -103,8 +106,10 @@ def test_the_exported_default_controller_meets_every_target_on_the_exact_plant(t
     assert cont.n_states <= 64 and disc.n_states <= 64 and disc.dt == 1e-3
     params, model, sys, d = setup()
     veh, trk = sys.exact_vehicle(), sys.track
+    bw = params.actuator_bandwidth_hz
+    assert bw == 20.0                                  # the judge's actuators (DESIGN.md)
     passive = exact_rms(veh, trk).rms
-    active = exact_rms(veh, trk, cont, doc["design"]["sensor_noise"]).rms
+    active = exact_rms(veh, trk, lagged(cont, bw), doc["design"]["sensor_noise"]).rms
     imp = improvement(passive, active)
     assert imp["az_center"] >= 60.0 and imp["pitch_acc"] >= 50.0
     assert imp["travel_front"] >= -10.0 and imp["travel_rear"] >= -10.0
@@ -113,14 +118,26 @@ def test_the_exported_default_controller_meets_every_target_on_the_exact_plant(t
     assert cont.is_stable and disc.is_stable
     # the 1 ms controller on the exact plant (sampled-data, period-averaged): every target,
     # and within one percentage point of the continuous one on the headline figures
-    sampled = exact_rms(veh, trk, disc, doc["design"]["sensor_noise"])
+    sampled = exact_rms(actuated(veh, bw), trk, disc, doc["design"]["sensor_noise"])
     imp_d = improvement(passive, sampled.rms)
     assert sampled.max_error <= 1e-6
     assert imp_d["az_center"] >= 60.0 and imp_d["pitch_acc"] >= 50.0
     assert imp_d["travel_front"] >= -10.0 and imp_d["travel_rear"] >= -10.0
     assert imp_d["az_front"] >= 0.0 and imp_d["az_rear"] >= 0.0
-    for k in ("az_center", "pitch_acc"):
-        assert abs(imp_d[k] - imp[k]) <= 1.0, k
+    assert sampled.rms["force_u1"] <= PAPER_TABLE_IV["u1"][0]
+    assert sampled.rms["force_u2"] <= PAPER_TABLE_IV["u2"][0]
+    # within a point of the continuous one on az_center, 1.5 on pitch_acc (README: the
+    # discrete LTR noise that closes the gap costs the front travel limit)
+    assert abs(imp_d["az_center"] - imp["az_center"]) <= 1.0
+    assert abs(imp_d["pitch_acc"] - imp["pitch_acc"]) <= 1.5
+    # issue 17's robustness, of the controllers read back from the file: disk margins at
+    # the commands and the actuator bandwidths the loops stand
+    from flexrail.runtime.control.margins import bandwidth_range, disk_margins, input_loop
+    for ctrl, lo, hi in ((cont, 1.0, math.inf), (disc, 1.0, 80.0)):
+        dm = disk_margins(input_loop(veh, ctrl, bw))
+        assert dm.smallest_loop_at_a_time >= 1.0 and dm.simultaneous >= 0.8
+        rng = bandwidth_range(veh, ctrl, bw)
+        assert rng.covers(max(lo, 10.0), hi), rng
 
 
 def test_exogenous_lqr_split_equals_the_full_riccati_gain():

@@ -10,6 +10,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import pytest
+from reference import actuated, lagged   # the 20 Hz lags, written by hand
 
 from flexrail.cli import main
 from flexrail.params import default_parameters
@@ -41,42 +42,15 @@ def direct_figures():
     d = design_default(params, sys, 1e-3)
     veh, trk = sys.exact_vehicle(), sys.track
     bw = params.actuator_bandwidth_hz                 # the judge has the actuators (DESIGN)
-    sampled = sampled_exact_rms(_actuated(veh, bw), trk, d.discrete, d.sensor_noise).rms
+    sampled = sampled_exact_rms(actuated(veh, bw), trk, d.discrete, d.sensor_noise).rms
     for u in veh.actuators:                           # Table IV limits the forces
         sampled[u] = sampled.pop(f"force_{u}")
     return {"passive": exact_rms(veh, trk).rms,
-            "LQG": exact_rms(veh, trk, _lagged(d.continuous, bw), d.sensor_noise).rms,
+            "LQG": exact_rms(veh, trk, lagged(d.continuous, bw), d.sensor_noise).rms,
             "LQG 1 ms": sampled,
             "skyhook": exact_rms(skyhook_vehicle(sys), trk,
-                                 _lagged(skyhook_controller(sys), bw),
+                                 lagged(skyhook_controller(sys), bw),
                                  skyhook_noise(params)).rms}
-
-
-def _lagged(ctrl, bw):
-    """``ctrl`` followed by w/(s + w) on each force, w = 2 pi bw, written out by hand."""
-    import numpy as np
-    from flexrail.runtime.plant.blocks import LinearController
-    w, nc, m = 2.0 * math.pi * bw, ctrl.A.shape[0], ctrl.C.shape[0]
-    A = np.block([[ctrl.A, np.zeros((nc, m))], [w * ctrl.C, -w * np.eye(m)]])
-    return LinearController(A, np.vstack([ctrl.B, w * ctrl.D]),
-                            np.hstack([np.zeros((m, nc)), np.eye(m)]), np.zeros_like(ctrl.D),
-                            ctrl.sensors, ctrl.actuators)
-
-
-def _actuated(v, bw):
-    """The vehicle driven through w/(s + w) lags: states [x; f], the forces f as outputs
-    ``force_<u>``, written out by hand."""
-    import numpy as np
-    from flexrail.runtime.plant.blocks import Vehicle
-    w, n, m = 2.0 * math.pi * bw, v.A.shape[0], v.B3.shape[1]
-    pad = np.zeros((m, v.B1.shape[1]))
-    C2 = np.vstack([np.hstack([v.C2, v.D]), np.hstack([np.zeros((m, n)), np.eye(m)])])
-    return Vehicle(np.block([[v.A, v.B3], [np.zeros((m, n)), -w * np.eye(m)]]),
-                   np.vstack([v.B1, pad]), np.vstack([v.B2, pad]),
-                   np.vstack([np.zeros((n, m)), w * np.eye(m)]), np.hstack([v.C1, v.D1]),
-                   np.zeros_like(v.D1), C2, np.zeros((C2.shape[0], m)),
-                   v.states + tuple(f"f_{u}" for u in v.actuators), v.sensors,
-                   v.performance + tuple(f"force_{u}" for u in v.actuators), v.actuators)
 
 
 def _printed(text: str, value: float) -> None:
@@ -335,7 +309,7 @@ def test_speeds_report_the_fixed_controller_and_a_retuned_one_on_the_exact_plant
     sys = systems(load_model(), replace(params, V=250.0 / 3.6))
     veh, trk = sys.exact_vehicle(), sys.track
     want = improvement(exact_rms(veh, trk).rms,
-                       exact_rms(veh, trk, _lagged(c.design.continuous,
+                       exact_rms(veh, trk, lagged(c.design.continuous,
                                                    params.actuator_bandwidth_hz),
                                  c.design.sensor_noise).rms)
     for k, v in want.items():

@@ -200,7 +200,9 @@ def test_skyhook_on_the_lqg_sensor_override_equals_the_built_vehicle():
     sys = systems(load_model(), params)
     ctrl = skyhook_controller(sys)
     got = exact_rms(sys.exact_vehicle(), sys.track, ctrl, params.lqg.sensor_noise)
-    want = evaluate_skyhook(default_parameters())
+    # the ideal actuator, as the hand loop below has (the judge's 20 Hz lag is tested in
+    # test_run.py against its own hand composition)
+    want = evaluate_skyhook(load_parameters(overrides=["actuator_bandwidth_hz=inf"]))
     by_hand = reference.closed_loop_exact_delay_rms(
         sys.values, ctrl, ("az_front", "az_rear", "az_center"), params.lqg.sensor_noise)
     assert set(by_hand) == set(want.rms)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from reference import lagged
 
 from flexrail.cli import main
 from flexrail.params import load_parameters, load_sweep_spec
@@ -77,7 +78,8 @@ def test_passive_and_fixed_figures_equal_a_direct_evaluation_at_every_point(pool
         sys_ = systems(model, params)
         v = sys_.exact_vehicle()
         p_direct = exact_rms(v, sys_.track)
-        f_direct = exact_rms(v, sys_.track, ctrl, params.lqg.sensor_noise)
+        f_direct = exact_rms(v, sys_.track, lagged(ctrl, params.actuator_bandwidth_hz),
+                             params.lqg.sensor_noise)
         passive, fixed = p_direct.rms, f_direct.rms
         # equal within the exact RMS's own error estimates (the sweep's vehicle carries the
         # comfort filters' states too, so the solves round differently)
@@ -216,7 +218,8 @@ def test_a_controller_file_gives_the_same_figures_as_the_same_controller(tmp_pat
     # and both are the controller evaluated directly on the exact plant at 280 km/h
     at = load_parameters(overrides=["speed_kmh=280"])
     sys280 = systems(load_model(), at)
-    direct = exact_rms(sys280.exact_vehicle(), sys280.track, c, at.lqg.sensor_noise)
+    direct = exact_rms(sys280.exact_vehicle(), sys280.track,
+                       lagged(c, at.actuator_bandwidth_hz), at.lqg.sensor_noise)
     for name in ("az_center", "pitch_acc", "travel_front", "u1", "u2"):   # within the
         tol = 1e-9 + 2 * direct.error[name]                                 # method error
         assert r1[f"fixed.{name}"] == pytest.approx(direct.rms[name], rel=tol), name

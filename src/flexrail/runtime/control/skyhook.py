@@ -120,10 +120,11 @@ class SkyhookGains:
 
 
 # Found by tune_skyhook(default_parameters()) on the exact-delay plant (E6, 300 km/h,
-# FRA6), then rounded (scipy's differential evolution finds the same point to 0.1 %);
-# exact plant: az_center -40.8 %, pitch_acc -30.9 %, travel_front at its +10 % limit.
+# FRA6) behind the preset's 20 Hz actuators, then rounded; exact plant: az_center
+# -37.4 %, pitch_acc -27.3 %, travel_front at its +10 % limit.  (For ideal actuators the
+# tune gave 1.05e5, 4.0e5, 5.0e5, 0.15 Hz: -40.8 %, -30.9 %.)
 # tests/test_skyhook.py re-tunes and checks that they are not stale.
-DEFAULT_GAINS = SkyhookGains(c_bounce=1.05e5, c_pitch=4.0e5, c_bend=5.0e5, corner_hz=0.15)
+DEFAULT_GAINS = SkyhookGains(c_bounce=8.3e4, c_pitch=4.5e5, c_bend=3.8e5, corner_hz=0.19)
 
 
 @dataclass(frozen=True, eq=False)
