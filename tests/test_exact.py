@@ -126,10 +126,8 @@ def test_the_exported_default_controller_meets_every_target_on_the_exact_plant(t
     assert imp_d["az_front"] >= 0.0 and imp_d["az_rear"] >= 0.0
     assert sampled.rms["force_u1"] <= PAPER_TABLE_IV["u1"][0]
     assert sampled.rms["force_u2"] <= PAPER_TABLE_IV["u2"][0]
-    # within a point of the continuous one on az_center, 1.5 on pitch_acc (README: the
-    # discrete LTR noise that closes the gap costs the front travel limit)
-    assert abs(imp_d["az_center"] - imp["az_center"]) <= 1.0
-    assert abs(imp_d["pitch_acc"] - imp["pitch_acc"]) <= 1.5
+    for k in ("az_center", "pitch_acc"):          # within a point of the continuous one
+        assert abs(imp_d[k] - imp[k]) <= 1.0, k
     # issue 17's robustness, of the controllers read back from the file: disk margins at
     # the commands and the actuator bandwidths the loops stand
     from flexrail.runtime.control.margins import bandwidth_range, disk_margins, input_loop

@@ -263,7 +263,7 @@ def test_the_refusals_the_readme_promises_are_made(tmp_path):
     `--force` writes it anyway, the warning in the `design` block)", and a shorter one is
     written: each promise run."""
     import json
-    m = re.search(r"from (\d+) ms on the discrete controller is itself unstable", README)
+    m = re.search(r"from (\d+) ms on the discrete controller falls more than 1 point", README)
     assert m, "the README's refusal promise moved: update this test with it"
     dt = f"{int(m.group(1)) / 1000:g}"
     refused = sh(f"flexrail export-controller --dt {dt} --json r.json --out r", tmp_path)

@@ -279,7 +279,8 @@ def test_export_controller_refuses_a_sample_time_it_cannot_stand_by(tmp_path, ca
     assert not out.exists() and not js.exists()
     assert main(["export-controller", "--dt", "0.002", "--json", str(js), "--force"]) == 0
     doc = json.loads(js.read_text())
-    assert "not stable" in doc["design"]["warning"]
+    # the LQG/LTR at 2 ms is stable but 1.9 / 3.3 points short of the continuous design
+    assert "misses the stated accuracy" in doc["design"]["warning"]
 
 
 @pytest.mark.parametrize("dt", ["5e-324", "1e-9"])

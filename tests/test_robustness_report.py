@@ -117,13 +117,13 @@ def test_the_ltr_preset_is_judged_behind_its_actuators_and_meets_the_targets(tmp
     assert imp["az_center"] >= 60 and imp["pitch_acc"] >= 50
     assert imp["travel_front"] >= -10 and imp["travel_rear"] >= -10
     assert c.rms["active"]["u1"] <= 7892 and c.rms["active"]["u2"] <= 19060
-    # the 1 ms current-estimator controller meets every target too, within 1 point of the
-    # continuous one on az_center and 1.5 on pitch_acc (DESIGN asks for 1: README says so)
+    # the 1 ms current-estimator controller within 1 point of the continuous one (on the
+    # ltr_20hz preset, the shipped design: its 1 ms trim meets every target too)
     d = c.improvement("discrete")
     assert d["az_center"] >= 60 and d["pitch_acc"] >= 50
     assert d["travel_front"] >= -10 and d["travel_rear"] >= -10
     assert abs(d["az_center"] - imp["az_center"]) <= 1.0
-    assert abs(d["pitch_acc"] - imp["pitch_acc"]) <= 1.5
+    assert abs(d["pitch_acc"] - imp["pitch_acc"]) <= 1.0
 
 
 def test_loop_transfer_recovery_buys_margin_as_q_grows(case):

@@ -280,7 +280,7 @@ def cmd_export_controller(args) -> int:
     dlqg = export_design(design, model.content_hash)
     veh, trk = sys.exact_vehicle(), sys.track
     passive = exact_rms(veh, trk)
-    verdict = judge_sample_time(design, dlqg, veh, trk, passive)
+    verdict = judge_sample_time(design, dlqg, veh, trk, passive, params.actuator_bandwidth_hz)
     if not verdict.ok and not args.force:
         from flexrail.errors import DesignError
         raise DesignError(f"--dt {dt:g}: refused, {verdict.sentence()}; choose a shorter "

@@ -47,7 +47,7 @@ def _apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> None:
         elif name.startswith("lqg."):
             parts = name.split(".")
             section = data.setdefault("lqg", {})
-            if len(parts) == 3 and parts[1] in ("Q", "sensor_noise"):
+            if len(parts) == 3 and parts[1] in ("Q", "sensor_noise", "discrete_Q"):
                 section.setdefault(parts[1], {})[parts[2]] = value
             elif name in ("lqg.R1", "lqg.R2"):
                 r = section.get("R", [1.0, 1.0])
@@ -64,11 +64,13 @@ def _apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> None:
                                      "lqg.R1, lqg.R2, lqg.sensor_noise.<sensor>, lqg.sensors, "
                                      "lqg.design_pade_order, lqg.controller_states, "
                                      "lqg.kalman_noise_scale, lqg.ltr_q, "
-                                     "lqg.ltr_q_discrete_factor, lqg.bending_noise")
+                                     "lqg.ltr_q_discrete_factor, lqg.bending_noise, "
+                                     "lqg.discrete_Q.<output>")
         else:
             known = [s.name for s in VEHICLE_SCHEMA] + [
                 "speed_kmh", "actuator_bandwidth_hz", "spectrum", "Av", "Omega_c", "Omega_s",
                 "modes", "pade_order", "lqg.Q.<output>", "lqg.R1", "lqg.R2", "lqg.sensor_noise.<sensor>", "lqg.sensors",
                 "lqg.design_pade_order", "lqg.controller_states", "lqg.kalman_noise_scale",
-                "lqg.ltr_q", "lqg.ltr_q_discrete_factor", "lqg.bending_noise"]
+                "lqg.ltr_q", "lqg.ltr_q_discrete_factor", "lqg.bending_noise",
+                "lqg.discrete_Q.<output>"]
             raise ParameterError(name, value, f"unknown parameter; known: {', '.join(known)}")

@@ -13,7 +13,7 @@ geometry, :func:`parse_sample_time`) live here beside the ranges they enforce.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Mapping
 
 from flexrail.errors import MISSING, ParameterError
@@ -161,6 +161,9 @@ class LQGSettings:
     ltr_q: float = 0.0
     ltr_q_discrete_factor: float = 1.0
     bending_noise: float = 0.0
+    # multipliers of Q for the 1 ms design only (output -> factor; absent: 1): the discrete
+    # LQG/LTR's own trim, so that it stays within a point of the continuous one
+    discrete_Q: Mapping[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

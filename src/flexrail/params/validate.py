@@ -41,7 +41,8 @@ def _lqg(section: Mapping[str, Any]) -> LQGSettings:
     """Validate the ``[lqg]`` table (already merged over the preset's)."""
     section = _table("lqg", section)
     known = {"sensors", "Q", "R", "sensor_noise", "design_pade_order", "controller_states",
-             "kalman_noise_scale", "ltr_q", "ltr_q_discrete_factor", "bending_noise"}
+             "kalman_noise_scale", "ltr_q", "ltr_q_discrete_factor", "bending_noise",
+             "discrete_Q"}
     for key in section:
         if key not in known:
             raise ParameterError(f"lqg.{key}", section[key],
@@ -93,8 +94,18 @@ def _lqg(section: Mapping[str, Any]) -> LQGSettings:
                          (1e-3, 1e3), "")
     bending = _weight("lqg.bending_noise", section.get("bending_noise", 0.0), (0.0, 1.0),
                       "s^-3")
+    dq_in = section.get("discrete_Q", {})
+    if not isinstance(dq_in, Mapping):
+        raise ParameterError("lqg.discrete_Q", dq_in,
+                             "must be a table of output name = factor on its Q at 1 ms")
+    dq = {}
+    for k, v in dq_in.items():
+        if k not in PERFORMANCE_OUTPUTS:
+            raise ParameterError(f"lqg.discrete_Q.{k}", v,
+                                 f"unknown output; known: {', '.join(PERFORMANCE_OUTPUTS)}")
+        dq[k] = _weight(f"lqg.discrete_Q.{k}", v, (1e-3, 1e3), "")
     return LQGSettings(tuple(sensors), q, r, noise, design_order, states, scale, ltr_q,
-                       ltr_factor, bending)
+                       ltr_factor, bending, dq)
 
 
 def _weight(name: str, v: Any, bounds: tuple[float, float], unit: str) -> float:

@@ -71,6 +71,8 @@ class RobustWeights:
     bending_noise: float = 0.0
     actuator_bandwidth_hz: float = 20.0
     design_pade_order: int = 12
+    # (output, factor) pairs multiplying Q in the 1 ms design only (absent: 1)
+    discrete_Q: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("kalman_noise_scale", "actuator_bandwidth_hz"):
@@ -98,7 +100,7 @@ DEFAULT_ROBUST_WEIGHTS = RobustWeights(
        ("travel_rear", 6.772e4), ("az_front", 1.965e-3), ("az_rear", 1.965e-3)),
     R=(2.316e-9, 2.46e-10), kalman_noise_scale=3.703, ltr_q=1138.0,
     ltr_q_discrete_factor=1.0, bending_noise=9.436e-6, actuator_bandwidth_hz=20.0,
-    design_pade_order=12)
+    design_pade_order=12, discrete_Q=(("pitch_acc", 1.03), ("travel_front", 1.03)))
 
 
 def actuator_design_model(plant: Plant, n_vehicle: int, bandwidth_hz: float) -> Plant:
@@ -247,7 +249,8 @@ def weights_of(params: Parameters) -> RobustWeights:
                          ltr_q_discrete_factor=lqg.ltr_q_discrete_factor,
                          bending_noise=lqg.bending_noise,
                          actuator_bandwidth_hz=params.actuator_bandwidth_hz,
-                         design_pade_order=lqg.design_pade_order)
+                         design_pade_order=lqg.design_pade_order,
+                         discrete_Q=tuple(sorted(lqg.discrete_Q.items())))
 
 
 def design_robust(params: Parameters, sys: VehicleSystems,
@@ -279,6 +282,8 @@ def robust_on(plant: Plant, params: Parameters, weights: RobustWeights,
     disc = None
     if dt is not None:
         kd = kalman_design_model(plant, w.ltr_q * w.ltr_q_discrete_factor, w.bending_noise)
-        disc = discrete_lqg_current(kd, Q, R, V, dt, "lqg_ltr_discrete")
+        trim = dict(w.discrete_Q)
+        Qd = Q @ np.diag([float(trim.get(name, 1.0)) for name in plant.performance])
+        disc = discrete_lqg_current(kd, Qd, R, V, dt, "lqg_ltr_discrete")
         desc += f"; current-estimator LQG/LTR at dt = {dt:g} s ({disc.n_states} states)"
     return RobustDesign(cont, disc, plant, lqg, w, desc)

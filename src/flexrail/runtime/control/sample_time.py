@@ -56,10 +56,13 @@ def without_warnings(f, *args):
             raise DesignError(f"numerical breakdown ({exc})") from None
 
 
-def judge_sample_time(design, dlqg, veh, trk, passive) -> SampleTimeJudgement:
-    """The design at ``design.discrete.dt`` judged as the module docstring says."""
+def judge_sample_time(design, dlqg, veh, trk, passive,
+                      bandwidth_hz: float = math.inf) -> SampleTimeJudgement:
+    """The design at ``design.discrete.dt`` judged as the module docstring says, on the
+    exact plant behind the actuators of ``bandwidth_hz`` (the judge, DESIGN.md)."""
     from flexrail.runtime.control.discrete import sampled_data_loop
-    from flexrail.runtime.plant.exact import exact_rms, improvement
+    from flexrail.runtime.plant.actuator import judged_rms
+    from flexrail.runtime.plant.exact import improvement
     dt = design.discrete.dt
     problems = []
     rho = without_warnings(lambda: sampled_data_loop(design.plant, dlqg).spectral_radius)
@@ -72,7 +75,8 @@ def judge_sample_time(design, dlqg, veh, trk, passive) -> SampleTimeJudgement:
     for label, ctrl in (("continuous", design.continuous), (f"discrete {dt:g} s",
                                                            design.discrete)):
         try:
-            res = without_warnings(exact_rms, veh, trk, ctrl, design.sensor_noise)
+            res = without_warnings(judged_rms, veh, trk, ctrl, design.sensor_noise,
+                                   bandwidth_hz)
         except (ImportError, NotImplementedError):
             rows.append((label, ctrl, None))
             continue

@@ -277,19 +277,21 @@ def format_evaluation(ev: Evaluation, params: Parameters) -> str:
 def parameter_file(weights: LQGSettings, actuator_bandwidth_hz: float = math.inf) -> str:
     """TOML that :func:`flexrail.params.load_parameters` reads back to these weights (and,
     on the LQG/LTR route, the LTR settings and the actuators they were designed for)."""
-    lines = ['base = "e6_shinkansen"', ""]
-    if weights.ltr_q > 0.0:
-        bw = "inf" if math.isinf(actuator_bandwidth_hz) else f"{actuator_bandwidth_hz:g}"
-        lines += ["[actuator]", f"bandwidth_hz = {bw}", ""]
+    # every knob is printed: the base preset's (the LQG/LTR's) must not leak into the
+    # paper's route, nor its actuators into a design for others
+    bw = "inf" if math.isinf(actuator_bandwidth_hz) else f"{actuator_bandwidth_hz:g}"
+    lines = ['base = "e6_shinkansen"', "", "[actuator]", f"bandwidth_hz = {bw}", ""]
     lines += ["[lqg]",
               f"design_pade_order = {weights.design_pade_order}",
               f"controller_states = {weights.controller_states}",
               f"kalman_noise_scale = {weights.kalman_noise_scale:g}",
-              f"R = [{weights.R[0]:.6g}, {weights.R[1]:.6g}]"]
-    if weights.ltr_q > 0.0:
-        lines += [f"ltr_q = {weights.ltr_q:g}",
-                  f"ltr_q_discrete_factor = {weights.ltr_q_discrete_factor:g}",
-                  f"bending_noise = {weights.bending_noise:g}"]
+              f"R = [{weights.R[0]:.6g}, {weights.R[1]:.6g}]",
+              f"ltr_q = {weights.ltr_q:g}",
+              f"ltr_q_discrete_factor = {weights.ltr_q_discrete_factor:g}",
+              f"bending_noise = {weights.bending_noise:g}"]
     lines += ["", "[lqg.Q]"]
     lines += [f"{k} = {v:.6g}" for k, v in weights.Q.items()]
+    if weights.discrete_Q:
+        lines += ["", "[lqg.discrete_Q]"]
+        lines += [f"{k} = {v:.6g}" for k, v in weights.discrete_Q.items()]
     return "\n".join(lines) + "\n"
