@@ -5,6 +5,7 @@ nothing merged, and nothing left running (psutil on the process tree)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -197,6 +198,65 @@ def test_ctrl_c_to_the_process_group_while_pool_workers_start(tmp_path):
         assert proc.returncode == 130 and said(err) == ["flexrail: interrupted"], err
         assert _gone(kids) == []
         shutil.rmtree(tmp_path / "g", ignore_errors=True)
+
+
+def _marked(mark: str) -> list:
+    """Every process on the machine that carries ``mark`` in its environment: a sweep and
+    all it started (the environment is inherited), wherever it was re-parented."""
+    found = []
+    for proc in psutil.process_iter():
+        try:
+            if proc.environ().get("FLEXRAIL_TEST_TREE") == mark and \
+                    proc.status() != psutil.STATUS_ZOMBIE:
+                found.append(proc)
+        except (psutil.NoSuchProcess, psutil.AccessDenied, psutil.ZombieProcess):
+            pass
+    return found
+
+
+@pytest.mark.parametrize("sig,code,word,n", [(signal.SIGINT, 130, "interrupted", 4),
+                                             (signal.SIGTERM, 143, "terminated", 2)])
+def test_a_signal_to_the_process_group_of_a_dask_local_sweep_at_random_instants(
+        tmp_path, sig, code, word, n):
+    """A terminal's Ctrl-C (or a SIGTERM) reaches every process of the sweep's group, at
+    a random instant: half of them while it imports, plans or starts the LocalCluster
+    (scheduler, nannies, workers importing), half while it computes (after its first part
+    is on disk).  Exactly one line, the exit status, no traceback from anyone, and no
+    process of the sweep's left on the machine."""
+    pytest.importorskip("distributed")
+    import random
+    import uuid
+    rng = random.Random(f"2026-dask-group-{int(sig)}")
+    (tmp_path / "spec.toml").write_text(SPEC.replace("n = 3", "n = 50"))   # 200 points
+    for k in range(n):
+        computing = k % 2 == 1
+        delay = rng.uniform(0.0, 1.5) if computing else rng.uniform(0.2, 8.0)
+        out, mark = tmp_path / f"d{k}", uuid.uuid4().hex
+        proc = subprocess.Popen(_flexrail("sweep", str(tmp_path / "spec.toml"), "--out",
+                                          str(out), "--dask", "local", "--workers", "2",
+                                          "--no-progress"),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True,
+                                env=dict(os.environ, FLEXRAIL_TEST_TREE=mark))
+        deadline = time.monotonic() + 120
+        while computing and not list(out.glob("parts/*/*.csv")) and proc.poll() is None \
+                and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(delay)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, sig)
+        _, err = proc.communicate(timeout=120)
+        left = _gone(_marked(mark))
+        for p in left:                          # not to spoil the next test
+            with contextlib.suppress(psutil.NoSuchProcess):
+                p.kill()
+        print(f"{'computing' if computing else 'starting'} + {delay:.2f} s: exit "
+              f"{proc.returncode}, {len(list(out.glob('parts/*/*.csv')))} parts")
+        if proc.returncode == 0:                # it finished before the signal came
+            continue
+        assert proc.returncode == code and said(err) == [f"flexrail: {word}"], (delay, err)
+        assert "Traceback" not in err and "distributed" not in err, (delay, err)
+        assert left == [], (delay, [p.cmdline() for p in left])
 
 
 CONTROLLERS = {
