@@ -414,8 +414,7 @@ def cmd_sweep(args) -> int:
                     resume=args.resume, progress=not args.no_progress,
                     write_figures=not args.no_figures, strict_resume=args.strict_resume,
                     log=_progress, warn=lambda s: _error(f"warning: {s}"))
-    from flexrail.runtime.sweep.run import summary
-    print(summary(p, res.rows))
+    print(res.summary)
     rate = res.computed / res.seconds if res.seconds > 0 else math.inf
     print(f"{res.computed} points computed, {res.skipped} already done; "
           f"{res.seconds:.1f} s ({rate:.1f} points/s, {res.engine}); results in {args.out}/")

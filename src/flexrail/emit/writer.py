@@ -16,6 +16,11 @@ left alone), then the new manifest is written, last.  Until that last step loade
 refuse the folder, and a run killed on the way leaves the next run a list of every file
 that is flexrail's.
 
+A file's content is text, bytes, or (for a table too big to hold, such as a sweep's
+``results.csv``) an iterable of text or bytes chunks: streamed into the same temporary
+file, moved over its target the same way, and left out (the old file kept) if it comes
+out the same.  A model folder's files are whole.
+
 Each write first removes the temporary files that a killed flexrail left in the folders
 it writes to (those whose process is gone).  Files are not fsync'ed: a killed process
 leaves each file old or new; a power failure is the file system's business.  Every OS fault becomes a
@@ -27,15 +32,44 @@ from __future__ import annotations
 import os
 import stat
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Mapping
+from typing import Mapping, Union
 
 from flexrail import manifest
 from flexrail.errors import FileError, ModelError
 
 
+Content = Union[str, bytes, Iterable[Union[str, bytes]]]    # whole, or streamed in chunks
+
+
 def _bytes(data: str | bytes) -> bytes:
     return data.encode("utf-8") if isinstance(data, str) else data
+
+
+def _whole(data: Content) -> bool:
+    return isinstance(data, (str, bytes, bytearray))
+
+
+def _content(data: Content) -> bytes | Iterable[bytes]:
+    """Whole content as bytes; streamed content as an iterator of byte chunks."""
+    if _whole(data):
+        return _bytes(data)
+    return (_bytes(chunk) for chunk in data)
+
+
+def _same_content(a: Path, b: Path) -> bool:
+    """Whether two files hold the same bytes, read a block at a time."""
+    try:
+        with open(a, "rb") as fa, open(b, "rb") as fb:
+            while True:
+                x, y = fa.read(1 << 20), fb.read(1 << 20)
+                if x != y:
+                    return False
+                if not x:
+                    return True
+    except OSError:
+        return False
 
 
 def _umask() -> int:
@@ -120,8 +154,11 @@ def clean_temporaries(folder: Path) -> list[Path]:
     return removed
 
 
-def _atomic_write(path: Path, data: bytes, mode: int) -> None:
-    """``data`` into ``path``: a temporary file beside it, then ``os.replace``."""
+def _atomic_write(path: Path, data: bytes | Iterable[bytes], mode: int) -> None:
+    """``data`` (bytes, or an iterable of byte chunks streamed as they come) into
+    ``path``: a temporary file beside it, then ``os.replace``.  An error raised by the
+    chunks' producer leaves the old file as it was."""
+    streamed = not isinstance(data, (bytes, bytearray))
     try:
         old = os.lstat(path)
     except FileNotFoundError:
@@ -130,8 +167,10 @@ def _atomic_write(path: Path, data: bytes, mode: int) -> None:
         raise _fault(exc, path) from None
     if old is not None and stat.S_ISDIR(old.st_mode):
         raise FileError(path, "is a folder (a file was expected)")
-    if old is not None and stat.S_ISREG(old.st_mode):
+    regular = old is not None and stat.S_ISREG(old.st_mode)
+    if regular:
         mode = stat.S_IMODE(old.st_mode)     # an existing file keeps its mode
+    if regular and not streamed:
         try:
             with open(path, "rb") as fh:
                 if old.st_size == len(data) and fh.read() == data:
@@ -144,13 +183,19 @@ def _atomic_write(path: Path, data: bytes, mode: int) -> None:
     except OSError as exc:
         raise _fault(exc, path) from None
     try:
+        size = 0
         try:
-            view = memoryview(data)
-            while view:
-                n = os.write(fd, view)
-                view = view[n:]
+            for chunk in (data,) if not streamed else data:
+                view = memoryview(chunk)
+                size += len(view)
+                while view:
+                    n = os.write(fd, view)
+                    view = view[n:]
         finally:
             os.close(fd)
+        if streamed and regular and old.st_size == size and _same_content(Path(tmp), path):
+            os.unlink(tmp)                   # unchanged: keep it (and its mtime)
+            return
         os.chmod(tmp, mode)
         os.replace(tmp, path)
     except BaseException as exc:
@@ -209,8 +254,9 @@ def _remove_if_unchanged(path: Path, digests: tuple[str, ...]) -> None:
         raise _fault(exc, path) from None
 
 
-def write(files: Mapping[str, str | bytes], out_dir: str | Path) -> list[Path]:
-    """Write rendered files (text as UTF-8, or bytes such as PNG) under ``out_dir``.
+def write(files: Mapping[str, Content], out_dir: str | Path) -> list[Path]:
+    """Write rendered files (text as UTF-8, or bytes such as PNG, or either streamed as an
+    iterable of chunks) under ``out_dir``, in the order given.
 
     Each file atomically; a file whose content is unchanged is left as it is.  When
     ``files`` holds a manifest (:data:`flexrail.manifest.NAME`) the folder is a model
@@ -230,6 +276,8 @@ def write(files: Mapping[str, str | bytes], out_dir: str | Path) -> list[Path]:
         clean_temporaries(folder)
     mode = 0o666 & ~_umask()
     if has_manifest:
+        if not all(_whole(files[rel]) for rel in rels):
+            raise TypeError("a model folder's files are written whole, not streamed")
         data = {rel: _bytes(files[rel]) for rel in rels}
         changed = [rel for rel in rels if _current(out / rel) != data[rel]]
         if not changed and not stale:
@@ -241,7 +289,7 @@ def write(files: Mapping[str, str | bytes], out_dir: str | Path) -> list[Path]:
         if rel != manifest.NAME:
             if not (out / rel).parent.is_dir():
                 _make_folder((out / rel).parent)
-            _atomic_write(out / rel, _bytes(files[rel]), mode)
+            _atomic_write(out / rel, _content(files[rel]), mode)
     for rel in stale:
         _remove_if_unchanged(out / rel, old.files[rel])
     if has_manifest:

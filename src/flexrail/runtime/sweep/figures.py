@@ -7,18 +7,28 @@
   fixed controller meets every target, with the cells that hold an unstable point marked
   and, in each cell, how many of its points are stable and their median az_center
   reduction.
+
+The figures are drawn from :class:`FigureSample`: every row of a sweep of at most
+:data:`FIGURE_ROWS` points, else a uniform sample of that many (seeded by the spec hash,
+so the same sweep draws the same figures), which the figures then say.  Its rows hold
+only the columns the figures read: memory stays that of the sample whatever the sweep.
 """
 
 from __future__ import annotations
 
 import io
 import math
+import random
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-__all__ = ["render_sweep_figures"]
+__all__ = ["render_sweep_figures", "FigureSample", "FIGURE_ROWS"]
+
+FIGURE_ROWS = 20_000          # rows a figure is drawn from, at most
+_READ = ("wb_az_center", "az_center.change_pct", "pitch_acc.change_pct", "meets_targets",
+         "spectral_abscissa")  # the columns of each controller that the figures read
 
 STYLE = {"passive": {"color": "0.45", "label": "passive"},
          "fixed": {"color": "tab:red", "label": "fixed controller"},
@@ -54,7 +64,35 @@ def _band(ax, rows, x: str, key, style):
     ax.fill_between(xs, lo, hi, color=style["color"], alpha=0.15, lw=0)
 
 
-def _vs_speed(rows: Sequence[Mapping[str, Any]], cases: Sequence[str]) -> bytes:
+class FigureSample:
+    """The rows the figures are drawn from, taken one at a time in point order: all of
+    them up to ``size``, then a uniform sample of ``size`` (reservoir sampling, Algorithm
+    R, seeded by the spec hash), each kept to the columns the figures read."""
+
+    def __init__(self, plan, size: int = FIGURE_ROWS) -> None:
+        spec = plan.spec
+        wanted = {"point", *spec.names} | {f"{c}.{k}" for c in STYLE for k in _READ}
+        self.keys = [c for c in plan.columns if c in wanted]
+        self.size, self.n = size, 0
+        self.kept: list[dict[str, Any]] = []
+        self._rng = random.Random(int(spec.hash, 16))
+
+    def add(self, r: Mapping[str, Any]) -> None:
+        if self.n < self.size:
+            self.kept.append({k: r[k] for k in self.keys})
+        else:
+            j = self._rng.randrange(self.n + 1)
+            if j < self.size:
+                self.kept[j] = {k: r[k] for k in self.keys}
+        self.n += 1
+
+    @property
+    def rows(self) -> list[dict[str, Any]]:
+        """The kept rows, in point order."""
+        return sorted(self.kept, key=lambda r: r["point"])
+
+
+def _vs_speed(rows: Sequence[Mapping[str, Any]], cases: Sequence[str], note: str = "") -> bytes:
     plt = _pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
     for c in cases:
@@ -77,14 +115,14 @@ def _vs_speed(rows: Sequence[Mapping[str, Any]], cases: Sequence[str]) -> bytes:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle("exact-delay plant, stable points: median over the other axes, band = "
-                 "10th-90th percentile", fontsize=9)
+                 "10th-90th percentile" + (f"; {note}" if note else ""), fontsize=9)
     fig.tight_layout()
     data = _png(fig)
     plt.close(fig)
     return data
 
 
-def _map(rows: Sequence[Mapping[str, Any]], x: str, y: str) -> bytes:
+def _map(rows: Sequence[Mapping[str, Any]], x: str, y: str, note: str = "") -> bytes:
     plt = _pyplot()
     xs, ys = sorted({r[x] for r in rows}, key=str), sorted({r[y] for r in rows}, key=str)
     if all(isinstance(v, float) for v in xs):
@@ -118,22 +156,28 @@ def _map(rows: Sequence[Mapping[str, Any]], x: str, y: str) -> bytes:
     ax.set_ylabel(y)
     fig.colorbar(im, ax=ax, label="share of points where the fixed controller meets "
                  "every target")
-    ax.set_title("where the fixed controller holds (exact-delay plant)", fontsize=10)
+    ax.set_title("where the fixed controller holds (exact-delay plant)"
+                 + (f"\n{note}" if note else ""), fontsize=10)
     fig.tight_layout()
     data = _png(fig)
     plt.close(fig)
     return data
 
 
-def render_sweep_figures(plan, rows: Sequence[Mapping[str, Any]]) -> dict[str, bytes]:
-    """The figures that the sweep's axes allow (none without speed or two axes)."""
+def render_sweep_figures(plan, rows: Sequence[Mapping[str, Any]],
+                         of: int | None = None) -> dict[str, bytes]:
+    """The figures that the sweep's axes allow (none without speed or two axes), from
+    ``rows``: every point, or (``of`` > their number) a uniform sample of ``of`` points,
+    :class:`FigureSample`, which the figures then say."""
     spec = plan.spec
+    note = (f"a uniform sample of {len(rows)} of {of} points" if of is not None
+            and of > len(rows) else "")
     cases = [c for c in ("passive", "fixed", "redesigned")
              if rows and f"{c}.wb_az_center" in rows[0]]
     out: dict[str, bytes] = {}
     if rows and "speed_kmh" in spec.names and len({r["speed_kmh"] for r in rows}) > 1:
-        out["vs_speed.png"] = _vs_speed(rows, cases)
+        out["vs_speed.png"] = _vs_speed(rows, cases, note)
     if rows and len(spec.map_axes) == 2 and "fixed.meets_targets" in rows[0]:
         x, y = spec.map_axes
-        out[f"map_{x}_{y}.png"] = _map(rows, x, y)
+        out[f"map_{x}_{y}.png"] = _map(rows, x, y, note)
     return out

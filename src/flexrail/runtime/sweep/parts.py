@@ -8,17 +8,23 @@ spec <spec hash> fixed <hash of the fixed controller's numbers> points <first>-<
 rows, so that the checksum is written in the same atomic write as the rows.  A part that
 is damaged, truncated, empty, of another sweep or another fixed controller, renumbered,
 renamed or not UTF-8 fails :func:`verify_part` with the reason.
+
+A finished sweep's table is :func:`merged_rows`: every part verified again as it is read,
+in point order, one point once, holding only the few parts that overlap the point it is
+at (a part holds one chunk, at most a few hundred points), so that a sweep of 10^7 points
+is merged in the memory of a few parts.
 """
 
 from __future__ import annotations
 
 import csv
 import hashlib
+import heapq
 import io
 import json
 import math
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Collection, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,7 +33,7 @@ from flexrail.errors import FlexrailError
 
 __all__ = ["PART_FORMAT", "FIXED_FILE", "format_value", "render_table", "parse_rows",
            "part_name", "render_part", "verify_part", "verified_parts", "Unverified", "Bad",
-           "fixed_document", "controller_hash", "verify_fixed"]
+           "merged_rows", "csv_chunks", "fixed_document", "controller_hash", "verify_fixed"]
 
 PART_FORMAT = "flexrail-sweep-part/1"
 FIXED_FILE = "fixed-controller.json"     # the sweep's fixed controller, as designed once
@@ -43,12 +49,26 @@ def format_value(v: Any) -> str:
 
 
 def render_table(cols: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> str:
+    return "".join(csv_chunks(cols, rows))
+
+
+def csv_chunks(cols: Sequence[str], rows: Iterable[Mapping[str, Any]],
+               rows_per_chunk: int = 1000) -> Iterator[str]:
+    """The table of :func:`render_table` as consecutive pieces of text (the header, then
+    ``rows_per_chunk`` rows each): their concatenation is that table, byte for byte."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)
+    k = 0
     for r in rows:
         w.writerow([format_value(r.get(c, math.nan)) for c in cols])
-    return buf.getvalue()
+        k += 1
+        if k == rows_per_chunk:
+            yield buf.getvalue()
+            buf.seek(0)
+            buf.truncate()
+            k = 0
+    yield buf.getvalue()
 
 
 def parse_rows(text: str, cols: Sequence[str], source: str) -> list[dict[str, Any]]:
@@ -98,8 +118,10 @@ class Unverified(Exception):
 
 
 def verify_part(path: Path, data: bytes, cols: Sequence[str], spec_hash: str,
-                fixed_hash: str, n_points: int) -> list[dict[str, Any]]:
-    """The rows of a part that passes every check, else :class:`Unverified` saying why."""
+                fixed_hash: str, n_points: int, text_columns: Collection[str] = ()
+                ) -> list[dict[str, Any]]:
+    """The rows of a part that passes every check, else :class:`Unverified` saying why.
+    Every value is a number but in ``text_columns`` (an axis of names, ``spectrum``)."""
     m = _PART_NAME.fullmatch(path.name)
     if m is None:
         raise Unverified("not a part's name")
@@ -134,7 +156,7 @@ def verify_part(path: Path, data: bytes, cols: Sequence[str], spec_hash: str,
             or not all(isinstance(i, int) and first <= i <= last < n_points for i in points)
             or any(a >= b for a, b in zip(points, points[1:]))):
         raise Unverified("its point numbers are not those of its name")
-    if any(isinstance(v, str) for r in rows for v in r.values()):
+    if any(isinstance(v, str) and c not in text_columns for r in rows for c, v in r.items()):
         raise Unverified("a value is not a number")
     return rows
 
@@ -146,32 +168,102 @@ class Bad:
     span: tuple[int, int] | None      # the points its name claims, if it names any
 
 
-def verified_parts(out: Path, cols: Sequence[str], spec_hash: str, fixed_hash: str,
-                    n_points: int) -> tuple[dict[int, dict[str, Any]], list[Bad]]:
-    """Rows of every verified part, and the parts that failed (none is used)."""
-    done: dict[int, dict[str, Any]] = {}
-    bad: list[Bad] = []
+def _part_files(out: Path) -> list[tuple[int, int, Path]]:
+    """(first, last, path) of every file named as a part, in path order (which is point
+    order: folders and names have fixed-width numbers); other names are (-1, -1, path)."""
     parts = out / "parts"
     if not parts.is_dir():
-        return done, bad
+        return []
+    found = []
     for f in sorted(parts.glob("*/points-*.csv")):
         m = _PART_NAME.fullmatch(f.name)
-        span = (int(m.group(1)), int(m.group(2))) if m and f.is_file() else None
-        try:
-            data = f.read_bytes()
-        except IsADirectoryError:
+        found.append((int(m.group(1)), int(m.group(2)), f) if m else (-1, -1, f))
+    return found
+
+
+def _read_part(f: Path) -> bytes:
+    try:
+        return f.read_bytes()
+    except OSError as exc:
+        raise FlexrailError(f"{f}: cannot be read ({exc.strerror})") from None
+
+
+def verified_parts(out: Path, cols: Sequence[str], spec_hash: str, fixed_hash: str,
+                   n_points: int, text_columns: Collection[str] = ()):
+    """Which points the verified parts hold (a bool array of ``n_points``), and the parts
+    that failed (none is used).  The rows themselves are not kept: a finished sweep reads
+    them again (:func:`merged_rows`)."""
+    import numpy as np
+    have = np.zeros(n_points, dtype=bool)
+    bad: list[Bad] = []
+    for first, _, f in _part_files(out):
+        span = (first, _) if first >= 0 and f.is_file() else None
+        if f.is_dir():
             bad.append(Bad(f, "a folder, not a part", None))
             continue
-        except OSError as exc:
-            raise FlexrailError(f"{f}: cannot be read ({exc.strerror})") from None
         try:
-            rows = verify_part(f, data, cols, spec_hash, fixed_hash, n_points)
+            rows = verify_part(f, _read_part(f), cols, spec_hash, fixed_hash, n_points,
+                               text_columns)
         except Unverified as exc:
             bad.append(Bad(f, str(exc), span))
             continue
-        for row in rows:
-            done.setdefault(row["point"], row)
-    return done, bad
+        have[[r["point"] for r in rows]] = True
+    return have, bad
+
+
+def merged_rows(out: Path, cols: Sequence[str], spec_hash: str, fixed_hash: str,
+                n_points: int, first: int = 0, last: int | None = None,
+                text_columns: Collection[str] = ()) -> Iterator[dict[str, Any]]:
+    """The rows of the verified parts for the points ``first..last`` (default: all), in
+    point order, each point once (of two parts that hold it, the first in path order, as
+    on --resume).  Every part is verified again as it is read; one that fails is left
+    out.  A point that no verified part holds is a :class:`FlexrailError` (a part changed
+    or went away while the sweep ran).  Memory: the parts that overlap the current point."""
+    last = n_points - 1 if last is None else last
+    files = [(a, b, f) for a, b, f in _part_files(out) if a >= 0 and a <= last and b >= first]
+    heap: list[tuple[int, int, int, dict[str, Any]]] = []   # (point, rank, row, row dict)
+    loaded: dict[int, list[dict[str, Any]]] = {}
+    nxt = 0                                                    # the next file to open
+    expect = first
+
+    def load(rank: int) -> None:
+        f = files[rank][2]
+        if not f.is_file():
+            return
+        try:
+            rows = verify_part(f, _read_part(f), cols, spec_hash, fixed_hash, n_points,
+                               text_columns)
+        except Unverified:
+            return
+        rows = [r for r in rows if first <= r["point"] <= last]
+        if rows:
+            loaded[rank] = rows
+            heapq.heappush(heap, (rows[0]["point"], rank, 0, rows[0]))
+
+    while expect <= last:
+        # before taking the smallest point held, open every part that may hold a smaller
+        # one (the unopened parts start after it), or the next part if none is open
+        while nxt < len(files) and (not heap or files[nxt][0] <= max(expect, heap[0][0])):
+            load(nxt)
+            nxt += 1
+        if not heap:
+            break
+        point, rank, k, row = heapq.heappop(heap)
+        rows = loaded[rank]
+        if k + 1 < len(rows):
+            heapq.heappush(heap, (rows[k + 1]["point"], rank, k + 1, rows[k + 1]))
+        else:
+            del loaded[rank]
+        if point < expect:               # held by an earlier part too: that one counts
+            continue
+        if point > expect:
+            break
+        yield row
+        expect += 1
+    if expect <= last:
+        raise FlexrailError(f"{out}/parts: no verified part holds point {expect} (a part "
+                            f"was changed or removed while the sweep ran); run the sweep "
+                            f"again with --resume")
 
 
 def controller_hash(ctrl) -> str:

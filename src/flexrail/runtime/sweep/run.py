@@ -16,6 +16,14 @@ loses no finished chunk; folder k holds points from 1000 k), then ``results.csv`
 verified part, in point order), ``results.parquet`` (with pyarrow), ``summary.txt`` and
 ``figures/*.png``.
 
+The end of a sweep streams: no row is held by the run (which keeps one bit per point:
+done or not), ``results.csv`` is written as :func:`flexrail.runtime.sweep.parts.
+merged_rows` reads the verified parts in point order, and the same pass accumulates the
+summary (:mod:`flexrail.runtime.sweep.results`) and the rows the figures are drawn from
+(:class:`flexrail.runtime.sweep.figures.FigureSample`); Parquet, with pyarrow, is a
+second pass, a row group at a time.  Memory: a few parts, the figures' sample, and 8
+bytes per stable point for the summary's median margin.
+
 A part starts with one line that binds its rows to the sweep: ``# flexrail-sweep-part/1
 spec <spec hash> fixed <hash of the fixed controller's numbers> points <first>-<last> rows
 <n> sha256 <digest>``, the digest over that line and the rows, written in the same atomic
@@ -34,7 +42,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,11 +51,12 @@ from flexrail.errors import FlexrailError, ParameterError
 from flexrail.params import SweepSpec, sweep_point_parameters
 from flexrail.runtime.sweep.engines import DASK_HINT, WorkerDied, dask_engine, pool_engine
 from flexrail.runtime.sweep.parts import (FIXED_FILE, PART_FORMAT, Unverified, controller_hash,
-                                          fixed_document, format_value, parse_rows, part_name,
-                                          render_part, render_table, verified_parts,
-                                          verify_fixed)
-from flexrail.runtime.sweep.point import (TARGETS, PointSet, SweepContext, columns, describe,
+                                          fixed_document, format_value, merged_rows,
+                                          parse_rows, part_name, render_part, render_table,
+                                          verified_parts, verify_fixed)
+from flexrail.runtime.sweep.point import (PointSet, SweepContext, columns, describe,
                                           evaluate_point, make_context)
+from flexrail.runtime.sweep.results import finish, summary
 
 __all__ = ["SweepPlan", "plan", "run_chunk", "run_sweep", "format_value", "parse_rows",
            "render_table", "summary", "SweepOutcome", "DASK_HINT", "estimate", "PART_FORMAT"]
@@ -75,6 +84,12 @@ class SweepPlan:
     columns: list[str]
     context: SweepContext
     model_hash: str
+
+    @property
+    def text_columns(self) -> frozenset[str]:
+        """The columns whose values are names, not numbers: axes such as ``spectrum``."""
+        return frozenset(n for n, values in self.spec.axes
+                         if any(isinstance(v, str) for v in values))
 
     @property
     def header(self) -> dict[str, Any]:
@@ -185,7 +200,7 @@ class _Progress:
 
 @dataclass(frozen=True)
 class SweepOutcome:
-    rows: list[dict[str, Any]]
+    summary: str              # the text of summary.txt (without its last newline)
     computed: int
     skipped: int
     seconds: float
@@ -236,8 +251,10 @@ def _problems_line(out: Path, fixed_problem: str | None, bad, strict: bool) -> s
     return f"--resume in {out}: {len(named)} file(s) failed verification: {shown}; {what}"
 
 
-def _forced_chunks(bad, done, n_points: int) -> list[tuple[tuple[int, int], list[int]]]:
-    """Chunks that replace the failed parts: each one's range, under its own name."""
+def _forced_chunks(bad, have, n_points: int) -> list[tuple[tuple[int, int], list[int]]]:
+    """Chunks that replace the failed parts: each one's range, under its own name, and
+    its points that no verified part holds (``have``: one bool per point)."""
+    import numpy as np
     out = []
     for b in bad:
         if b.span is None or b.span[0] >= n_points:
@@ -245,7 +262,8 @@ def _forced_chunks(bad, done, n_points: int) -> list[tuple[tuple[int, int], list
         first, last = b.span[0], min(b.span[1], n_points - 1)
         if first > last:
             continue
-        out.append((b.span, [i for i in range(first, last + 1) if i not in done]))
+        missing = first + np.flatnonzero(~have[first:last + 1])
+        out.append((b.span, [int(i) for i in missing]))
     return out
 
 
@@ -254,7 +272,8 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
               write_figures: bool = True, strict_resume: bool = False,
               log: Callable[[str], None] = lambda s: None,
               warn: Callable[[str], None] | None = None) -> SweepOutcome:
-    """Run the planned sweep into ``out`` and return every row in point order."""
+    """Run the planned sweep into ``out``: its parts, then ``results.csv`` and the rest
+    streamed from the verified parts (:func:`flexrail.runtime.sweep.results.finish`)."""
     from flexrail.emit.writer import write   # the one disk writer (DESIGN.md "Writing files")
     warn = warn or log
     out = Path(out)
@@ -284,8 +303,9 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
     p, fixed_problem = _with_fixed_of(out, p, resume)
     n = len(p.points)
     fixed_hash = controller_hash(p.context.fixed)
-    done, bad = (verified_parts(out, p.columns, p.spec.hash, fixed_hash, n) if resume
-                 else ({}, []))
+    import numpy as np
+    have, bad = (verified_parts(out, p.columns, p.spec.hash, fixed_hash, n, p.text_columns)
+                 if resume else (np.zeros(n, dtype=bool), []))
     if fixed_problem or bad:
         line = _problems_line(out, fixed_problem, bad, strict_resume)
         if strict_resume:
@@ -296,23 +316,24 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
             not resume or fixed_problem or not (out / FIXED_FILE).exists()):
         files[FIXED_FILE] = fixed_document(p.context.fixed)
     write(files, out)
-    forced = _forced_chunks(bad, done, n)
+    forced = _forced_chunks(bad, have, n)
     for span, c in forced:     # a failed part whose points are all verified elsewhere
-        rows = [done[i] for i in range(span[0], min(span[1], n - 1) + 1) if i in done]
-        if not c and rows:
+        if not c:
+            rows = list(merged_rows(out, p.columns, p.spec.hash, fixed_hash, n, span[0],
+                                    min(span[1], n - 1), p.text_columns))
             folder, name = part_name(*span)
             write({name: render_part(p.columns, rows, p.spec.hash, fixed_hash, *span)},
                   out / folder)
     t0 = time.perf_counter()
     computed = 0
-    n_todo = n - len(done)
+    n_done = int(np.count_nonzero(have))
+    n_todo = n - n_done
     engine_name = "none (every point was done)"
     if n_todo:
-        import numpy as np
-        have = np.zeros(n, dtype=bool)
-        have[list(done)] = True
-        have[[i for _, c in forced for i in c]] = True
-        todo = np.flatnonzero(~have)
+        pending = have.copy()
+        pending[[i for _, c in forced for i in c]] = True
+        todo = np.flatnonzero(~pending)
+        del pending
         for k, v in _SINGLE_THREAD.items():
             os.environ.setdefault(k, v)
         engine = dask_engine(dask, jobs) if dask is not None else pool_engine(jobs)
@@ -320,7 +341,7 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
         chunks = [(span, c) for span, c in forced if c] + [
             (None, c) for c in _chunks(todo, engine.workers, _seconds_per_point(p.spec))]
         log(f"{engine.name}; {n_todo} points in {len(chunks)} chunks")
-        bar = _Progress(n, len(done), progress)
+        bar = _Progress(n, n_done, progress)
         finished = 0
 
         def keep(span, rows):
@@ -329,8 +350,6 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
             folder, name = part_name(first, last)
             write({name: render_part(p.columns, rows, p.spec.hash, fixed_hash, first, last)},
                   out / folder)
-            for r in rows:
-                done[r["point"]] = r
             computed += len(rows)
             finished += 1
             bar.update(len(rows))
@@ -342,17 +361,8 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
             bar.close()
             engine.close(abort)
     seconds = time.perf_counter() - t0
-    rows = [done[i] for i in range(n)]
-    files = {"results.csv": render_table(p.columns, rows),
-             "summary.txt": summary(p, rows) + "\n"}
-    parquet = _parquet(p.columns, rows)
-    if parquet is not None:
-        files["results.parquet"] = parquet
-    if write_figures:
-        from flexrail.runtime.sweep.figures import render_sweep_figures
-        files.update({f"figures/{k}": v for k, v in render_sweep_figures(p, rows).items()})
-    written = write(files, out)
-    return SweepOutcome(rows, computed, n - computed, seconds, engine_name,
+    text, written = finish(p, out, fixed_hash, write_figures, write)
+    return SweepOutcome(text, computed, n - computed, seconds, engine_name,
                         [str(f) for f in written])
 
 
@@ -389,56 +399,3 @@ def _run_chunks(engine, p: SweepPlan, chunks, keep, out: Path, finished) -> None
                                  f"finish with --resume") from None
             keep(span, rows)
         fill()
-
-
-def _parquet(cols: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> bytes | None:
-    try:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-    except ImportError:
-        return None
-    table = pa.table({c: [r.get(c) for r in rows] for c in cols})
-    sink = pa.BufferOutputStream()
-    pq.write_table(table, sink)
-    return sink.getvalue().to_pybytes()
-
-
-def _where(r: Mapping[str, Any], names: Sequence[str]) -> str:
-    return ", ".join(f"{n}={r[n]:.6g}" if isinstance(r[n], float) else f"{n}={r[n]}"
-                     for n in names)
-
-
-def summary(p: SweepPlan, rows: Sequence[Mapping[str, Any]]) -> str:
-    """Counts, and the worst point for each target of each controller."""
-    lines = [f"sweep {p.spec.hash}: {len(rows)} points on the exact-delay plant "
-             f"(continuous controllers; fixed = {p.context.fixed_label})"]
-    names = p.spec.names
-    for case in ("fixed", "redesigned"):
-        key = f"{case}.meets_targets"
-        if not rows or key not in rows[0]:
-            continue
-        holds = sum(1 for r in rows if r[key] == 1)
-        unstable = [r for r in rows if not r[f"{case}.spectral_abscissa"] < 0]
-        lines.append(f"{case}: meets every target at {holds} of {len(rows)} points "
-                     f"({100.0 * holds / len(rows):.1f} %); unstable at {len(unstable)}")
-        if unstable:
-            r = max(unstable, key=lambda e: (e[f"{case}.spectral_abscissa"], -e["point"]))
-            lines.append(f"  {'stability':<24} worst: spectral abscissa "
-                         f"{r[f'{case}.spectral_abscissa']:+.3g} 1/s at point {r['point']} "
-                         f"({_where(r, names)})")
-        stable = [r for r in rows if r[f"{case}.spectral_abscissa"] < 0]
-        for t in TARGETS:
-            vals = [(r[f"{case}.target.{t}"], r) for r in stable
-                    if math.isfinite(r[f"{case}.target.{t}"])]
-            met = sum(1 for x, _ in vals if x > 0)
-            if not vals:
-                lines.append(f"  {t:<24} met at      0; no stable point")
-                continue
-            worst, r = min(vals, key=lambda e: (e[0], e[1]["point"]))
-            lines.append(f"  {t:<24} met at {met:>6}; worst stable {worst:+.3f} at point "
-                         f"{r['point']} ({_where(r, names)})")
-        margins = [min(r[k] for k in r if k.startswith(f"{case}.disk_margin.")) for r in stable]
-        if margins:
-            lines.append(f"  {'disk margin':<24} smallest {min(margins):.3g}, median "
-                         f"{sorted(margins)[len(margins) // 2]:.3g} (stable points)")
-    return "\n".join(lines)
