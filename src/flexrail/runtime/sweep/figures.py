@@ -69,11 +69,11 @@ class FigureSample:
     them up to ``size``, then a uniform sample of ``size`` (reservoir sampling, Algorithm
     R, seeded by the spec hash), each kept to the columns the figures read."""
 
-    def __init__(self, plan, size: int = FIGURE_ROWS) -> None:
+    def __init__(self, plan, size: int | None = None) -> None:
         spec = plan.spec
         wanted = {"point", *spec.names} | {f"{c}.{k}" for c in STYLE for k in _READ}
         self.keys = [c for c in plan.columns if c in wanted]
-        self.size, self.n = size, 0
+        self.size, self.n = size or FIGURE_ROWS, 0
         self.kept: list[dict[str, Any]] = []
         self._rng = random.Random(int(spec.hash, 16))
 
