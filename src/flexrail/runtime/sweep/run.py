@@ -321,9 +321,10 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
         if not c:
             rows = list(merged_rows(out, p.columns, p.spec.hash, fixed_hash, n, span[0],
                                     min(span[1], n - 1), p.text_columns))
-            folder, name = part_name(*span)
-            write({name: render_part(p.columns, rows, p.spec.hash, fixed_hash, *span)},
-                  out / folder)
+            if rows:
+                folder, name = part_name(*span)
+                write({name: render_part(p.columns, rows, p.spec.hash, fixed_hash, *span)},
+                      out / folder)
     t0 = time.perf_counter()
     computed = 0
     n_done = int(np.count_nonzero(have))
