@@ -78,6 +78,30 @@ def test_an_unchanged_file_is_not_rewritten_and_a_changed_one_keeps_its_mode(tmp
     assert (out / "f0.txt").read_text() == "changed\n"
 
 
+def test_a_streamed_file_is_written_as_its_chunks_come_and_kept_if_unchanged(tmp_path):
+    """A table too big to hold (a sweep's results.csv) comes as chunks: the same bytes
+    as whole, the same file kept when nothing changed, and a producer that fails half way
+    leaves the old file and no temporary."""
+    chunks = [f"row {i}\n" for i in range(5000)]
+    write({"t.csv": iter(chunks), "b.bin": (bytes([i]) * 3 for i in range(4))}, tmp_path)
+    assert (tmp_path / "t.csv").read_text() == "".join(chunks)
+    assert (tmp_path / "b.bin").read_bytes() == b"\0\0\0\1\1\1\2\2\2\3\3\3"
+    before = os.stat(tmp_path / "t.csv")
+    write({"t.csv": iter(chunks)}, tmp_path)
+    after = os.stat(tmp_path / "t.csv")
+    assert (after.st_ino, after.st_mtime_ns) == (before.st_ino, before.st_mtime_ns)
+
+    def failing():
+        yield "new first row\n"
+        raise RuntimeError("the producer failed")
+    with pytest.raises(RuntimeError):
+        write({"t.csv": failing()}, tmp_path)
+    assert (tmp_path / "t.csv").read_text() == "".join(chunks)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.bin", "t.csv"]
+    with pytest.raises(TypeError):           # a model folder is written whole
+        write({**model_files(1), "s.txt": iter(["x"])}, tmp_path / "m")
+
+
 def test_new_files_get_the_umask_mode(tmp_path):
     mask = os.umask(0o027)
     try:
