@@ -259,6 +259,35 @@ def test_a_signal_to_the_process_group_of_a_dask_local_sweep_at_random_instants(
         assert left == [], (delay, [p.cmdline() for p in left])
 
 
+@pytest.mark.parametrize("became", [ImportError("initialization failed"),
+                                    OSError(4, "Interrupted system call"),
+                                    RuntimeError("a library's own error")])
+@pytest.mark.parametrize("sig,code,word", [(signal.SIGINT, 130, "interrupted"),
+                                           (signal.SIGTERM, 143, "terminated")])
+def test_a_signal_that_a_library_turns_into_another_error_is_still_its_one_line(
+        monkeypatch, capsys, became, sig, code, word):
+    """An extension module that gets the interrupt while it initialises raises
+    "ImportError: initialization failed" (seen with scipy.optimize's HiGHS under Ctrl-C);
+    whatever the signal became, the user sees the signal's one line and status."""
+    import flexrail.cli as cli
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def command(args):
+        try:
+            os.kill(os.getpid(), sig)
+            time.sleep(5)                       # the handler raises here
+        except KeyboardInterrupt:
+            raise became from None
+        return 0
+    monkeypatch.setitem(cli.COMMANDS, "sweep", command)
+    try:
+        assert main(["sweep", "robustness"]) == code
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler)
+    assert capsys.readouterr().err == f"flexrail: {word}\n"
+
+
 CONTROLLERS = {
     "ragged": lambda d: d["continuous"].__setitem__("A", [[0.0, 1.0], [1.0]]),
     "non-numeric": lambda d: d["continuous"]["B"][0].__setitem__(0, "x"),

@@ -493,16 +493,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise _Stopped(received[0])
         restore()
         return status
-    except KeyboardInterrupt:
+    except BaseException as exc:
+        # a signal came: whatever it became on its way out (KeyboardInterrupt, or what a
+        # library made of it, such as an extension module's "ImportError: initialization
+        # failed" when it arrived during that module's import), the answer is its line
+        if not (received or isinstance(exc, KeyboardInterrupt)):
+            restore()
+            raise
         import signal
         for name in _STOPS:                  # one signal, one line: no second
             signal.signal(getattr(signal, name), signal.SIG_IGN)
         code, word = _STOPS.get(received[0] if received else "SIGINT")
         _error(word)
         return code          # the handlers stay ignoring: the process is ending
-    except BaseException:
-        restore()
-        raise
 
 
 def _held_runtime_warnings():
@@ -535,6 +538,8 @@ def _main(argv: Sequence[str] | None, received: list[str]) -> int:
         sys.stdout.flush()     # a broken pipe shows here, not at exit
         return status
     except FlexrailError as exc:
+        if received:        # what a library made of the signal: the signal's line alone
+            raise _Stopped(received[0]) from None
         _error(f"error: {exc}")
         return 2
     except SystemExit as exc:       # argparse: --help, --version, a usage error
@@ -543,6 +548,8 @@ def _main(argv: Sequence[str] | None, received: list[str]) -> int:
         _quiet_stdout()
         return 141          # as a shell reports a process ended by SIGPIPE
     except OSError as exc:
+        if received:
+            raise _Stopped(received[0]) from None
         _error(f"error: {describe_os_error(exc)}")
         return 2
     finally:
