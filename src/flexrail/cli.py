@@ -414,8 +414,7 @@ def cmd_sweep(args) -> int:
                     resume=args.resume, progress=not args.no_progress,
                     write_figures=not args.no_figures, strict_resume=args.strict_resume,
                     log=_progress, warn=lambda s: _error(f"warning: {s}"))
-    from flexrail.runtime.sweep.run import summary
-    print(summary(p, res.rows))
+    print(res.summary)
     rate = res.computed / res.seconds if res.seconds > 0 else math.inf
     print(f"{res.computed} points computed, {res.skipped} already done; "
           f"{res.seconds:.1f} s ({rate:.1f} points/s, {res.engine}); results in {args.out}/")
@@ -494,16 +493,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise _Stopped(received[0])
         restore()
         return status
-    except KeyboardInterrupt:
+    except BaseException as exc:
+        # a signal came: whatever it became on its way out (KeyboardInterrupt, or what a
+        # library made of it, such as an extension module's "ImportError: initialization
+        # failed" when it arrived during that module's import), the answer is its line
+        if not (received or isinstance(exc, KeyboardInterrupt)):
+            restore()
+            raise
         import signal
         for name in _STOPS:                  # one signal, one line: no second
             signal.signal(getattr(signal, name), signal.SIG_IGN)
         code, word = _STOPS.get(received[0] if received else "SIGINT")
         _error(word)
         return code          # the handlers stay ignoring: the process is ending
-    except BaseException:
-        restore()
-        raise
 
 
 def _held_runtime_warnings():
@@ -536,6 +538,8 @@ def _main(argv: Sequence[str] | None, received: list[str]) -> int:
         sys.stdout.flush()     # a broken pipe shows here, not at exit
         return status
     except FlexrailError as exc:
+        if received:        # what a library made of the signal: the signal's line alone
+            raise _Stopped(received[0]) from None
         _error(f"error: {exc}")
         return 2
     except SystemExit as exc:       # argparse: --help, --version, a usage error
@@ -544,6 +548,8 @@ def _main(argv: Sequence[str] | None, received: list[str]) -> int:
         _quiet_stdout()
         return 141          # as a shell reports a process ended by SIGPIPE
     except OSError as exc:
+        if received:
+            raise _Stopped(received[0]) from None
         _error(f"error: {describe_os_error(exc)}")
         return 2
     finally:
