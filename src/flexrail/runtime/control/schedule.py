@@ -1,0 +1,421 @@
+"""A controller family scheduled on speed and payload (issue 18): local LQG/LTR designs on
+a grid, blended in the observer-based form.
+
+1. **Local designs.** At each node (speed, payload) of the grid the LQG/LTR route of
+   :mod:`flexrail.runtime.control.robust` (the 20 Hz actuator in the design model) with
+   the weights of a rule (:class:`WeightRule`): the reference weights (the ``ltr_20hz``
+   preset, tuned at 300 km/h, empty) with each output's weight divided by the square of
+   its passive RMS at the node relative to the reference point, so every output keeps its
+   share of the cost where the track excites the car more or less; then, optionally, a
+   short Nelder-Mead on four log-multipliers (Q of az_center, of pitch_acc, of both
+   travels, R of both commands) that maximises min(az_center − 60 %, pitch_acc − 50 %)
+   with travel ≤ ``travel_limit`` (slack under the +10 % limit for the blend between
+   nodes), the bogie ends no worse than passive, the forces within Table IV and the disk
+   margins above 1.0 / 0.8 held as constraints (:func:`tune_node`).
+2. **Coordinates in which the state keeps its meaning.** The design model's states are the
+   vehicle's, the two actuator forces, the track filter's (z_w1, ż_w1: physical) and the
+   Padé states of each wheel delay.  A Padé delay is realised as A₀/τ, B₀/√τ, C₀/√τ
+   (:func:`flexrail.runtime.plant.blocks.pade_delay`), so its states scale with √τ, i.e.
+   with the speed.  The schedule holds every node in the coordinates
+   :math:`x_s = T^{-1}x`, T = √τ_k on the Padé states of wheel k and 1 elsewhere: there a
+   delay is (A₀/τ, B₀/τ, C₀), its states are weighted averages of the track profile over
+   the fixed distance between wheel 1 and wheel k, the same functional at every speed.
+3. **The rule** (:data:`RULE`): the design model A, B_u, C₁ and the gains K, L are blended
+   bilinearly in (speed, payload) between the four nodes around the point (clamped to the
+   grid), and the controller is the observer of the blend,
+
+   .. math::
+
+       \\dot{\\hat x} = (A - B_uK - LC_1)\\hat x + L y, \\qquad u = -K\\hat x,
+
+   itself an observer-based controller at every point; at a node the weight of that node
+   is exactly 1 and the controller is the local design.  The Padé blocks' A₀/τ and B₀/τ
+   are linear in the speed, so the blend of their model is exact; the filter's entries
+   (∝ V²) and the mass terms (∝ 1/M) are approximated.
+
+:class:`ControllerFamily` holds what a ``flexrail-controller/2`` document or a C table
+needs: the grid axes, the rule, the names, and per node the arrays and the design knobs
+(:meth:`ControllerFamily.arrays`).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, replace
+from functools import lru_cache
+
+import numpy as np
+import scipy.optimize
+
+from flexrail.errors import FlexrailError, ParameterError
+from flexrail.params import FULL_PAYLOAD_KG, Parameters
+from flexrail.runtime.control.design_model import design_plant
+from flexrail.runtime.control.margins import DiskMargins, disk_margins, input_loop
+from flexrail.runtime.control.robust import (DEFAULT_ROBUST_WEIGHTS, RobustWeights,
+                                             actuator_design_model, robust_on, weights_of)
+from flexrail.runtime.control.tune import PAPER_ACTUATOR_RMS, margins_of
+from flexrail.runtime.model import GeneratedModel, load_model, systems
+from flexrail.runtime.plant.actuator import with_actuator_lag
+from flexrail.runtime.plant.blocks import LinearController
+from flexrail.runtime.plant.exact import close_loop, exact_rms
+from flexrail.runtime.plant.system import Plant
+
+__all__ = ["RULE", "COORDINATES", "SPEED_RANGE_KMH", "DEFAULT_SPEEDS_KMH", "DEFAULT_PAYLOADS",
+           "MUST", "AIM", "operating_point", "delay_state_scale", "WeightRule", "NodeDesign",
+           "ControllerFamily", "reference_rule", "design_node", "tune_node", "design_family",
+           "PointResult", "judge_point"]
+
+RULE = "observer-bilinear"
+COORDINATES = "Padé delay states divided by sqrt(delay): speed-invariant"
+SPEED_RANGE_KMH = (200.0, 360.0)
+DEFAULT_SPEEDS_KMH = (200.0, 240.0, 280.0, 320.0, 360.0)
+DEFAULT_PAYLOADS = (0.0, 0.5, 1.0)
+REFERENCE = (300.0, 0.0)              # km/h, payload: where the preset's weights were tuned
+
+# issue 18's acceptance: reductions in %, travel increase in %, margins (loop at a time,
+# both at once); "aim" raises the reductions to today's targets
+MUST = {"az_center": 50.0, "pitch_acc": 40.0, "travel": 10.0, "ends": 0.0,
+        "disk_each": 1.0, "disk_both": 0.8}
+AIM = dict(MUST, az_center=60.0, pitch_acc=50.0)
+_TUNE_OMEGA = 2.0 * math.pi * np.geomspace(0.05, 300.0, 260)    # rad/s, as tune's
+_ADJUSTED = ("az_center", "pitch_acc", "travel")                  # and R: the multipliers
+
+
+def operating_point(params: Parameters, speed_kmh: float, payload: float) -> Parameters:
+    """``params`` at ``speed_kmh`` with ``payload`` (fraction of a full car) added as the
+    sweep adds it: ΔM = payload × FULL_PAYLOAD_KG to Mb and ΔM L²/12 to Ib."""
+    speed, load = float(speed_kmh), float(payload)
+    if not (math.isfinite(speed) and 1.0 <= speed <= 600.0):
+        raise ParameterError("speed_kmh", speed_kmh, "a speed in [1, 600] km/h")
+    if not (math.isfinite(load) and 0.0 <= load <= 2.0):
+        raise ParameterError("payload", payload, "a fraction of a full car in [0, 2]")
+    v = dict(params.vehicle)
+    dM = load * FULL_PAYLOAD_KG
+    v["Mb"] += dM
+    v["Ib"] += dM * v["L"] ** 2 / 12.0
+    return replace(params, V=speed / 3.6, vehicle=v)
+
+
+def delay_state_scale(plant: Plant, delays) -> np.ndarray:
+    """T (one entry per state) with x = T x_s: √τ_k on the Padé states ``d<k>_<i>`` of
+    wheel k (``delays`` ζ₁..ζ₄, s), 1 elsewhere (module docstring, point 2)."""
+    T = np.ones(len(plant.states))
+    for i, name in enumerate(plant.states):
+        head, _, tail = name.partition("_")
+        if head[:1] == "d" and head[1:].isdigit() and tail.isdigit():
+            T[i] = math.sqrt(float(delays[int(head[1:]) - 1]))
+    return T
+
+
+@dataclass(frozen=True)
+class WeightRule:
+    """Node weights: the reference ``weights`` with each Q divided by (passive RMS at the
+    node / passive RMS at the reference)², then the node's log10 multipliers ``adjust``
+    (on Q of az_center, pitch_acc, both travels, and on both R)."""
+
+    weights: RobustWeights
+    reference_passive: tuple[tuple[str, float], ...]
+    name: str = "passive-normalised"
+
+    def at(self, passive, adjust=(0.0, 0.0, 0.0, 0.0)) -> RobustWeights:
+        ref = dict(self.reference_passive)
+        qa, qp, qt, r = (10.0 ** float(a) for a in adjust)
+        mult = {"az_center": qa, "pitch_acc": qp, "travel_front": qt, "travel_rear": qt}
+        Q = tuple((k, q * (ref[k] / passive[k]) ** 2 * mult.get(k, 1.0))
+                  for k, q in self.weights.Q)
+        return replace(self.weights, Q=Q, R=tuple(x * r for x in self.weights.R))
+
+
+@dataclass(frozen=True, eq=False)
+class NodeDesign:
+    """One local design in the schedule's coordinates (x = T x_s): the design model's
+    A, B_u, C₁ and the gains K, L; its weights, the multipliers its tune chose, the passive
+    RMS at the node and the wheel delays."""
+
+    speed_kmh: float
+    payload: float
+    weights: RobustWeights
+    adjust: tuple[float, ...]
+    A: np.ndarray
+    Bu: np.ndarray
+    C1: np.ndarray
+    K: np.ndarray
+    L: np.ndarray
+    scale: np.ndarray
+    delays: tuple[float, ...]
+    passive: tuple[tuple[str, float], ...]
+
+
+def _observer(A, Bu, C1, K, L, sensors, actuators, states, name) -> LinearController:
+    return LinearController(A - Bu @ K - L @ C1, L, -K, np.zeros((K.shape[0], L.shape[1])),
+                            sensors, actuators, None, name, states)
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerFamily:
+    """The grid (``speeds_kmh`` × ``payloads``), its nodes (speed-major: node (i, j) is
+    ``nodes[i * len(payloads) + j]``), the rule and what the controllers connect to."""
+
+    speeds_kmh: tuple[float, ...]
+    payloads: tuple[float, ...]
+    nodes: tuple[NodeDesign, ...]
+    states: tuple[str, ...]
+    sensors: tuple[str, ...]
+    actuators: tuple[str, ...]
+    actuator_bandwidth_hz: float
+    design_pade_order: int
+    weight_rule: str
+    rule: str = RULE
+    coordinates: str = COORDINATES
+
+    def __post_init__(self) -> None:
+        for name in ("speeds_kmh", "payloads"):
+            axis = tuple(float(x) for x in getattr(self, name))
+            if not axis or any(b <= a for a, b in zip(axis, axis[1:])):
+                raise ParameterError(name, axis, "a non-empty, strictly increasing axis")
+            object.__setattr__(self, name, axis)
+        if len(self.nodes) != len(self.speeds_kmh) * len(self.payloads):
+            raise ParameterError("nodes", len(self.nodes), "one per grid point")
+
+    def node(self, i: int, j: int) -> NodeDesign:
+        return self.nodes[i * len(self.payloads) + j]
+
+    def corners(self, speed_kmh: float, payload: float) -> tuple[tuple[int, float], ...]:
+        """(node index, weight) of the bilinear blend at the point, clamped to the grid;
+        corners of weight 0 left out (at a node: that node, weight exactly 1)."""
+        out = []
+        for i, a in _bracket(self.speeds_kmh, speed_kmh):
+            for j, b in _bracket(self.payloads, payload):
+                if a * b > 0.0:
+                    out.append((i * len(self.payloads) + j, a * b))
+        return tuple(out)
+
+    def matrices(self, speed_kmh: float, payload: float) -> dict[str, np.ndarray]:
+        """The blended A, Bu, C1, K, L at the point (schedule coordinates)."""
+        c = self.corners(speed_kmh, payload)
+        return {k: sum(w * getattr(self.nodes[n], k) for n, w in c)
+                for k in ("A", "Bu", "C1", "K", "L")}
+
+    def controller(self, speed_kmh: float, payload: float) -> LinearController:
+        """The scheduled controller frozen at the point: the observer of the blend."""
+        m = self.matrices(speed_kmh, payload)
+        return _observer(m["A"], m["Bu"], m["C1"], m["K"], m["L"], self.sensors,
+                         self.actuators, tuple(f"xs_{s}" for s in self.states),
+                         f"scheduled LQG/LTR at {float(speed_kmh):g} km/h, "
+                         f"payload {float(payload):g}")
+
+    def arrays(self) -> dict[str, object]:
+        """Everything a controller document or a C table is written from: the axes, the
+        rule, the names, and per node (shape (speeds, payloads, …)) the arrays and knobs."""
+        ns, npl = len(self.speeds_kmh), len(self.payloads)
+
+        def stack(key):
+            return np.stack([getattr(n, key) for n in self.nodes]).reshape(
+                (ns, npl) + np.shape(getattr(self.nodes[0], key)))
+        w0 = self.nodes[0].weights
+        out: dict[str, object] = {
+            "rule": self.rule, "coordinates": self.coordinates,
+            "weight_rule": self.weight_rule, "speed_kmh": np.array(self.speeds_kmh),
+            "payload": np.array(self.payloads), "states": self.states,
+            "sensors": self.sensors, "actuators": self.actuators,
+            "actuator_bandwidth_hz": self.actuator_bandwidth_hz,
+            "design_pade_order": self.design_pade_order,
+            "Q_outputs": tuple(k for k, _ in w0.Q)}
+        for key in ("A", "Bu", "C1", "K", "L", "scale", "delays", "adjust"):
+            out[key] = stack(key)
+        out["Q"] = np.array([[q for _, q in n.weights.Q] for n in self.nodes]).reshape(
+            ns, npl, -1)
+        out["R"] = np.array([n.weights.R for n in self.nodes]).reshape(ns, npl, -1)
+        for key in ("kalman_noise_scale", "ltr_q", "bending_noise"):
+            out[key] = np.array([getattr(n.weights, key) for n in self.nodes]).reshape(ns, npl)
+        return out
+
+
+def _bracket(axis: tuple[float, ...], x: float) -> tuple[tuple[int, float], ...]:
+    x = float(x)
+    if not math.isfinite(x):
+        raise ParameterError("scheduling variable", x, "a finite number")
+    if len(axis) == 1 or x <= axis[0]:
+        return ((0, 1.0),)
+    if x >= axis[-1]:
+        return ((len(axis) - 1, 1.0),)
+    i = bisect.bisect_right(axis, x) - 1
+    t = (x - axis[i]) / (axis[i + 1] - axis[i])
+    return ((i, 1.0 - t), (i + 1, t))
+
+
+# ---------------------------------------------------------------- local designs
+@dataclass(frozen=True, eq=False)
+class _NodeProblem:
+    params: Parameters
+    sys: object
+    plant: Plant
+    passive: dict
+
+
+def _problem(params: Parameters, model: GeneratedModel, speed_kmh, payload,
+             pade_order: int, bandwidth_hz: float) -> _NodeProblem:
+    p = operating_point(params, speed_kmh, payload)
+    s = systems(model, p)
+    plant = actuator_design_model(design_plant(s, pade_order), len(s.states), bandwidth_hz)
+    return _NodeProblem(p, s, plant, exact_rms(s.exact_vehicle(), s.track).rms)
+
+
+def _score(prob: _NodeProblem, w: RobustWeights, travel_limit: float,
+           omega=_TUNE_OMEGA) -> float:
+    """min(az − 60, pitch − 50)/100 plus 10 × the most violated constraint (module doc)."""
+    v, bw = prob.sys.exact_vehicle(), w.actuator_bandwidth_hz
+    try:
+        ctrl = robust_on(prob.plant, prob.params, w, dt=None).continuous
+        act = exact_rms(v, prob.sys.track, with_actuator_lag(ctrl, bw),
+                        prob.params.lqg.sensor_noise, estimate_error=False).rms
+    except FlexrailError:
+        return -10.0
+    m, imp = margins_of(prob.passive, act)
+    dm = disk_margins(input_loop(v, ctrl, bw), omega)
+    if not dm.stable:
+        return -10.0
+    hard = min((travel_limit + imp["travel_front"]) / 100.0,
+               (travel_limit + imp["travel_rear"]) / 100.0,
+               m["az_front_reduction"], m["az_rear_reduction"], m["u1_rms"], m["u2_rms"],
+               dm.smallest_loop_at_a_time - 1.1 * MUST["disk_each"],
+               dm.simultaneous - 1.1 * MUST["disk_both"])
+    return min(m["az_center_reduction"], m["pitch_acc_reduction"]) + 10.0 * min(0.0, hard)
+
+
+def tune_node(prob: _NodeProblem, rule: WeightRule, evaluations: int,
+              travel_limit: float = 9.5) -> tuple[float, ...]:
+    """The log10 multipliers of :class:`WeightRule` at a node: Nelder-Mead from 0 over
+    ``evaluations`` designs, each judged on the exact plant (module docstring)."""
+    if evaluations <= 0:
+        return (0.0, 0.0, 0.0, 0.0)
+    n = len(_ADJUSTED) + 1
+    res = scipy.optimize.minimize(
+        lambda x: -_score(prob, rule.at(prob.passive, x), travel_limit), np.zeros(n),
+        method="Nelder-Mead", options={"maxfev": int(evaluations), "xatol": 1e-3,
+                                       "initial_simplex": 0.3 * np.vstack(
+                                           [np.zeros(n), np.eye(n)])})
+    return tuple(float(a) for a in res.x)     # never worse than 0: the simplex holds it
+
+
+def design_node(params: Parameters, model: GeneratedModel, speed_kmh: float,
+                payload: float, rule: WeightRule, evaluations: int = 0,
+                travel_limit: float = 9.5) -> NodeDesign:
+    """The local design at one node (rule weights, tuned over ``evaluations`` designs)."""
+    from threadpoolctl import threadpool_limits
+    w0 = rule.weights
+    with threadpool_limits(limits=1):
+        prob = _problem(params, model, speed_kmh, payload, int(w0.design_pade_order),
+                        w0.actuator_bandwidth_hz)
+        adjust = tune_node(prob, rule, evaluations, travel_limit)
+        w = rule.at(prob.passive, adjust)
+        lqg = robust_on(prob.plant, prob.params, w, dt=None).lqg
+    T = delay_state_scale(prob.plant, prob.sys.track.delays)
+    pl = prob.plant
+    return NodeDesign(float(speed_kmh), float(payload), w, adjust,
+                      pl.A * T[None, :] / T[:, None], pl.Bu / T[:, None], pl.C1 * T[None, :],
+                      lqg.K * T[None, :], lqg.L / T[:, None], T,
+                      tuple(float(d) for d in prob.sys.track.delays),
+                      tuple(prob.passive.items()))
+
+
+@lru_cache(maxsize=4)
+def _model(model_dir: str | None) -> GeneratedModel:
+    return load_model(model_dir)
+
+
+def _node_job(args) -> NodeDesign:
+    params, model_dir, speed, payload, rule, evaluations, travel_limit = args
+    return design_node(params, _model(model_dir), speed, payload, rule, evaluations,
+                       travel_limit)
+
+
+def reference_rule(params: Parameters, model: GeneratedModel,
+                   weights: RobustWeights | None = None) -> WeightRule:
+    """The weight rule of ``weights`` (default: the parameter set's LQG/LTR knobs, or the
+    robust default) normalised at :data:`REFERENCE`."""
+    if weights is None:
+        weights = weights_of(params) if params.lqg.ltr_q > 0.0 else DEFAULT_ROBUST_WEIGHTS
+    s = systems(model, operating_point(params, *REFERENCE))
+    ref = exact_rms(s.exact_vehicle(), s.track).rms
+    return WeightRule(weights, tuple((k, ref[k]) for k, _ in weights.Q))
+
+
+def design_family(params: Parameters, model_dir: str | None = None,
+                  speeds_kmh=DEFAULT_SPEEDS_KMH, payloads=DEFAULT_PAYLOADS,
+                  evaluations: int = 80, travel_limit: float = 9.5,
+                  weights: RobustWeights | None = None, mapper=map) -> ControllerFamily:
+    """The local designs on the grid and the rule.  ``mapper(fn, jobs)`` runs the node
+    designs (``map``: here, one after the other; an executor's ``map``: in parallel)."""
+    model = _model(model_dir)
+    rule = reference_rule(params, model, weights)
+    jobs = [(params, model_dir, float(s), float(p), rule, int(evaluations),
+             float(travel_limit)) for s in speeds_kmh for p in payloads]
+    nodes = tuple(mapper(_node_job, jobs))
+    prob = _problem(params, model, speeds_kmh[0], payloads[0],
+                    int(rule.weights.design_pade_order), rule.weights.actuator_bandwidth_hz)
+    return ControllerFamily(tuple(speeds_kmh), tuple(payloads), nodes, prob.plant.states,
+                            prob.plant.measurements, prob.plant.control_inputs,
+                            rule.weights.actuator_bandwidth_hz,
+                            int(rule.weights.design_pade_order),
+                            f"{rule.name}, tuned over {int(evaluations)} designs per node "
+                            f"(travel <= {travel_limit:g} %)")
+
+
+# ---------------------------------------------------------------- acceptance
+@dataclass(frozen=True, eq=False)
+class PointResult:
+    """A controller frozen at one point on the exact plant there, with the actuators:
+    the loop's spectral abscissa (< 0: stable), % reductions, RMS forces (N) and the disk
+    margins; None figures where the loop is not stable."""
+
+    speed_kmh: float
+    payload: float
+    spectral_abscissa: float
+    improvement: dict[str, float] | None
+    forces: dict[str, float] | None
+    margins: DiskMargins | None
+
+    @property
+    def stable(self) -> bool:
+        return self.spectral_abscissa < 0.0
+
+    def shortfall(self, targets=AIM) -> float:
+        """The worst target's shortfall in points (%, margins × 100); <= 0: all met."""
+        if not self.stable or self.improvement is None:
+            return math.inf
+        imp = self.improvement
+        gaps = [targets["az_center"] - imp["az_center"],
+                targets["pitch_acc"] - imp["pitch_acc"],
+                -imp["travel_front"] - targets["travel"],
+                -imp["travel_rear"] - targets["travel"],
+                targets["ends"] - imp["az_front"], targets["ends"] - imp["az_rear"]]
+        gaps += [100.0 * (self.forces[u] / PAPER_ACTUATOR_RMS[u] - 1.0) for u in self.forces]
+        if self.margins is not None:
+            gaps += [100.0 * (targets["disk_each"] - self.margins.smallest_loop_at_a_time),
+                     100.0 * (targets["disk_both"] - self.margins.simultaneous)]
+        return max(gaps)
+
+    def meets(self, targets=AIM) -> bool:
+        return self.shortfall(targets) <= 0.0
+
+
+def judge_point(controller: LinearController, params: Parameters, model: GeneratedModel,
+                speed_kmh: float, payload: float, margins: bool = True,
+                omega=None) -> PointResult:
+    """``controller`` on the exact-delay plant at the point with the parameter set's
+    actuators (the judge of DESIGN.md): stability, reductions, forces, disk margins."""
+    p = operating_point(params, speed_kmh, payload)
+    s = systems(model, p)
+    v, bw = s.exact_vehicle(), p.actuator_bandwidth_hz
+    lagged = with_actuator_lag(controller, bw)
+    abscissa = close_loop(v, lagged).spectral_abscissa
+    if not abscissa < 0.0:
+        return PointResult(float(speed_kmh), float(payload), abscissa, None, None, None)
+    passive = exact_rms(v, s.track).rms
+    act = exact_rms(v, s.track, lagged, p.lqg.sensor_noise, estimate_error=False).rms
+    imp = margins_of(passive, act)[1]
+    dm = disk_margins(input_loop(v, controller, bw), omega) if margins else None
+    return PointResult(float(speed_kmh), float(payload), abscissa, imp,
+                       {u: act[u] for u in controller.actuators}, dm)
