@@ -10,7 +10,7 @@ parts 1-2), on the exact-delay plant with the 20 Hz actuators.
   (>= 60 / 50 %), the worst shortfall per speed and where;
 * the fixed 300 km/h design (ltr_20hz) on the same grid, for comparison.
 
-    python benchmarks/schedule.py                 # 200..360 every 40 km/h, 80 designs/node
+    python benchmarks/schedule.py                 # the default grid, 150 designs/node
     python benchmarks/schedule.py --speeds 200,220,...  --evaluations 0 --jobs 1
 """
 
@@ -105,7 +105,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--speeds", default=",".join(f"{s:g}" for s in DEFAULT_SPEEDS_KMH))
     ap.add_argument("--payloads", default=",".join(f"{p:g}" for p in DEFAULT_PAYLOADS))
-    ap.add_argument("--evaluations", type=int, default=80)
+    ap.add_argument("--evaluations", type=int, default=150)
     ap.add_argument("--travel-limit", type=float, default=9.5)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--step", type=float, default=5.0, help="acceptance grid, km/h")

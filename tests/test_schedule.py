@@ -68,7 +68,7 @@ def test_node_weights_follow_the_passive_normalised_rule(tiny):
             sy = systems(model, _point(base, s, p))
             pas = exact_rms(sy.exact_vehicle(), sy.track).rms
             node = fam.node(i, j)
-            assert node.adjust == (0.0, 0.0, 0.0, 0.0)
+            assert node.adjust == (0.0,) * 7
             for (k, q), (k0, q0) in zip(node.weights.Q, w0.Q):
                 assert k == k0 and q == pytest.approx(q0 * (ref[k] / pas[k]) ** 2, rel=1e-12)
             assert node.weights.R == w0.R and node.weights.ltr_q == w0.ltr_q

@@ -7,8 +7,9 @@ a grid, blended in the observer-based form.
    preset, tuned at 300 km/h, empty) with each output's weight divided by the square of
    its passive RMS at the node relative to the reference point, so every output keeps its
    share of the cost where the track excites the car more or less; then, optionally, a
-   short Nelder-Mead on four log-multipliers (Q of az_center, of pitch_acc, of both
-   travels, R of both commands) that maximises min(az_center − 60 %, pitch_acc − 50 %)
+   short Nelder-Mead on seven log-multipliers (:data:`ADJUSTED`: Q of az_center,
+   pitch_acc and each travel, R of both commands, the LTR q, the Kalman filter's noise
+   scale) that maximises min(az_center − 60 %, pitch_acc − 50 %)
    with travel ≤ ``travel_limit`` (slack under the +10 % limit for the blend between
    nodes), the bogie ends no worse than passive, the forces within Table IV and the disk
    margins above 1.0 / 0.8 held as constraints (:func:`tune_node`).
@@ -62,14 +63,15 @@ from flexrail.runtime.plant.exact import close_loop, exact_rms
 from flexrail.runtime.plant.system import Plant
 
 __all__ = ["RULE", "COORDINATES", "SPEED_RANGE_KMH", "DEFAULT_SPEEDS_KMH", "DEFAULT_PAYLOADS",
-           "MUST", "AIM", "operating_point", "delay_state_scale", "WeightRule", "NodeDesign",
+           "MUST", "AIM", "ADJUSTED", "operating_point", "delay_state_scale", "WeightRule",
+           "NodeDesign",
            "ControllerFamily", "reference_rule", "design_node", "tune_node", "design_family",
            "PointResult", "judge_point"]
 
 RULE = "observer-bilinear"
 COORDINATES = "Padé delay states divided by sqrt(delay): speed-invariant"
 SPEED_RANGE_KMH = (200.0, 360.0)
-DEFAULT_SPEEDS_KMH = (200.0, 240.0, 280.0, 320.0, 360.0)
+DEFAULT_SPEEDS_KMH = (200.0, 240.0, 280.0, 300.0, 320.0, 340.0, 360.0)
 DEFAULT_PAYLOADS = (0.0, 0.5, 1.0)
 REFERENCE = (300.0, 0.0)              # km/h, payload: where the preset's weights were tuned
 
@@ -79,7 +81,9 @@ MUST = {"az_center": 50.0, "pitch_acc": 40.0, "travel": 10.0, "ends": 0.0,
         "disk_each": 1.0, "disk_both": 0.8}
 AIM = dict(MUST, az_center=60.0, pitch_acc=50.0)
 _TUNE_OMEGA = 2.0 * math.pi * np.geomspace(0.05, 300.0, 260)    # rad/s, as tune's
-_ADJUSTED = ("az_center", "pitch_acc", "travel")                  # and R: the multipliers
+# the knobs a node's tune moves (log10 multipliers on the rule's weights)
+ADJUSTED = ("az_center", "pitch_acc", "travel_front", "travel_rear", "R", "ltr_q",
+            "kalman_noise_scale")
 
 
 def operating_point(params: Parameters, speed_kmh: float, payload: float) -> Parameters:
@@ -111,20 +115,24 @@ def delay_state_scale(plant: Plant, delays) -> np.ndarray:
 @dataclass(frozen=True)
 class WeightRule:
     """Node weights: the reference ``weights`` with each Q divided by (passive RMS at the
-    node / passive RMS at the reference)², then the node's log10 multipliers ``adjust``
-    (on Q of az_center, pitch_acc, both travels, and on both R)."""
+    node / passive RMS at the reference)², then the node's log10 multipliers ``adjust``,
+    one per knob of :data:`ADJUSTED` (Q of four outputs, both R, the LTR q and the Kalman
+    filter's noise scale)."""
 
     weights: RobustWeights
     reference_passive: tuple[tuple[str, float], ...]
     name: str = "passive-normalised"
 
-    def at(self, passive, adjust=(0.0, 0.0, 0.0, 0.0)) -> RobustWeights:
+    def at(self, passive, adjust=None) -> RobustWeights:
         ref = dict(self.reference_passive)
-        qa, qp, qt, r = (10.0 ** float(a) for a in adjust)
-        mult = {"az_center": qa, "pitch_acc": qp, "travel_front": qt, "travel_rear": qt}
-        Q = tuple((k, q * (ref[k] / passive[k]) ** 2 * mult.get(k, 1.0))
+        f = dict(zip(ADJUSTED, (10.0 ** float(a) for a in (() if adjust is None else adjust))))
+        Q = tuple((k, q * (ref[k] / passive[k]) ** 2 * f.get(k, 1.0))
                   for k, q in self.weights.Q)
-        return replace(self.weights, Q=Q, R=tuple(x * r for x in self.weights.R))
+        w = self.weights
+        return replace(w, Q=Q, R=tuple(x * f.get("R", 1.0) for x in w.R),
+                       ltr_q=w.ltr_q * f.get("ltr_q", 1.0),
+                       kalman_noise_scale=w.kalman_noise_scale * f.get("kalman_noise_scale",
+                                                                       1.0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -221,7 +229,7 @@ class ControllerFamily:
             "sensors": self.sensors, "actuators": self.actuators,
             "actuator_bandwidth_hz": self.actuator_bandwidth_hz,
             "design_pade_order": self.design_pade_order,
-            "Q_outputs": tuple(k for k, _ in w0.Q)}
+            "Q_outputs": tuple(k for k, _ in w0.Q), "adjusted": ADJUSTED}
         for key in ("A", "Bu", "C1", "K", "L", "scale", "delays", "adjust"):
             out[key] = stack(key)
         out["Q"] = np.array([[q for _, q in n.weights.Q] for n in self.nodes]).reshape(
@@ -288,9 +296,9 @@ def tune_node(prob: _NodeProblem, rule: WeightRule, evaluations: int,
               travel_limit: float = 9.5) -> tuple[float, ...]:
     """The log10 multipliers of :class:`WeightRule` at a node: Nelder-Mead from 0 over
     ``evaluations`` designs, each judged on the exact plant (module docstring)."""
+    n = len(ADJUSTED)
     if evaluations <= 0:
-        return (0.0, 0.0, 0.0, 0.0)
-    n = len(_ADJUSTED) + 1
+        return (0.0,) * n
     res = scipy.optimize.minimize(
         lambda x: -_score(prob, rule.at(prob.passive, x), travel_limit), np.zeros(n),
         method="Nelder-Mead", options={"maxfev": int(evaluations), "xatol": 1e-3,
@@ -344,7 +352,7 @@ def reference_rule(params: Parameters, model: GeneratedModel,
 
 def design_family(params: Parameters, model_dir: str | None = None,
                   speeds_kmh=DEFAULT_SPEEDS_KMH, payloads=DEFAULT_PAYLOADS,
-                  evaluations: int = 80, travel_limit: float = 9.5,
+                  evaluations: int = 150, travel_limit: float = 9.5,
                   weights: RobustWeights | None = None, mapper=map) -> ControllerFamily:
     """The local designs on the grid and the rule.  ``mapper(fn, jobs)`` runs the node
     designs (``map``: here, one after the other; an executor's ``map``: in parallel)."""
