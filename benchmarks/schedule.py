@@ -10,7 +10,7 @@ parts 1-2), on the exact-delay plant with the 20 Hz actuators.
   (>= 60 / 50 %), the worst shortfall per speed and where;
 * the fixed 300 km/h design (ltr_20hz) on the same grid, for comparison.
 
-    python benchmarks/schedule.py                 # the default grid, 150 designs/node
+    python benchmarks/schedule.py                 # the default grid, 80 designs/node
     python benchmarks/schedule.py --speeds 200,220,...  --evaluations 0 --jobs 1
 """
 
@@ -101,17 +101,49 @@ def summary(name: str, res: dict) -> None:
               f"shortfall {worst.shortfall(AIM):+5.1f} at payload {worst.payload:g}")
 
 
+def raw_family(fam):
+    """The same nodes in the design model's own coordinates (Padé states not divided by
+    sqrt(tau)): a blend whose delay states change meaning with the speed."""
+    from dataclasses import replace
+    nodes = []
+    for n in fam.nodes:
+        T = n.scale
+        nodes.append(replace(n, A=n.A * T[:, None] / T[None, :], Bu=n.Bu * T[:, None],
+                             C1=n.C1 / T[None, :], K=n.K / T[None, :], L=n.L * T[:, None]))
+    return replace(fam, nodes=tuple(nodes), coordinates="the design model's own")
+
+
+def coordinates_check(fam, base, model) -> None:
+    """Both blends at the midpoints between speed nodes: reductions and travel."""
+    raw = raw_family(fam)
+    sp = fam.speeds_kmh
+    mids = [(a + b) / 2 for a, b in zip(sp, sp[1:])]
+    print("blend at the speed midpoints, speed-invariant coordinates vs the design "
+          "model's own (no margins):")
+    for s in mids:
+        for p in (0.0, 0.5, 1.0):
+            r = [judge_point(f.controller(s, p), base, model, s, p, margins=False)
+                 for f in (fam, raw)]
+            print(f"  {s:5.0f} {p:4.2f}  invariant: {row(r[0])}\n"
+                  f"              own:       {row(r[1])}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--speeds", default=",".join(f"{s:g}" for s in DEFAULT_SPEEDS_KMH))
     ap.add_argument("--payloads", default=",".join(f"{p:g}" for p in DEFAULT_PAYLOADS))
-    ap.add_argument("--evaluations", type=int, default=150)
+    ap.add_argument("--evaluations", type=int, default=80)
     ap.add_argument("--travel-limit", type=float, default=9.5)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--step", type=float, default=5.0, help="acceptance grid, km/h")
+    ap.add_argument("--knobs", default="az_center;pitch_acc;travel_front,travel_rear;R",
+                    help="groups (;) of knobs (,) a node's tune moves, of "
+                         "control.schedule.ADJUSTED")
     ap.add_argument("--save", help="pickle the family here")
     ap.add_argument("--load", help="a family pickled by --save (no design)")
     ap.add_argument("--no-fixed", action="store_true")
+    ap.add_argument("--coordinates", action="store_true",
+                    help="also blend in the design model's own coordinates, at midpoints")
     a = ap.parse_args()
     base = load_parameters(preset_path("ltr_20hz"))
     model = load_model()
@@ -123,8 +155,9 @@ def main() -> None:
         print(f"family loaded from {a.load}")
     else:
         t0 = time.perf_counter()
+        knobs = tuple(tuple(g.split(",")) for g in a.knobs.split(";") if g)
         fam = design_family(base, None, speeds, payloads, a.evaluations, a.travel_limit,
-                            mapper=engine_map(a.jobs))
+                            knobs=knobs, mapper=engine_map(a.jobs))
         t_design = time.perf_counter() - t0
         print(f"family design: {len(fam.nodes)} nodes ({len(fam.speeds_kmh)} speeds x "
               f"{len(fam.payloads)} payloads), {a.evaluations} designs tuned per node, "
@@ -150,6 +183,9 @@ def main() -> None:
     worst = max(res.values(), key=lambda r: r.shortfall(AIM))
     print(f"worst point for the aim: {worst.speed_kmh:g} km/h, payload {worst.payload:g}: "
           f"{row(worst)}")
+    if a.coordinates:
+        with threadpool_limits(limits=1):
+            coordinates_check(fam, base, model)
     if not a.no_fixed:
         fixed = design_robust(base, systems(model, operating_point(base, 300.0, 0.0)),
                               weights_of(base), dt=None).continuous

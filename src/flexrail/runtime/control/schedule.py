@@ -7,12 +7,15 @@ a grid, blended in the observer-based form.
    preset, tuned at 300 km/h, empty) with each output's weight divided by the square of
    its passive RMS at the node relative to the reference point, so every output keeps its
    share of the cost where the track excites the car more or less; then, optionally, a
-   short Nelder-Mead on seven log-multipliers (:data:`ADJUSTED`: Q of az_center,
-   pitch_acc and each travel, R of both commands, the LTR q, the Kalman filter's noise
-   scale) that maximises min(az_center − 60 %, pitch_acc − 50 %)
+   short Nelder-Mead on log-multipliers of some knobs (:data:`DEFAULT_KNOBS`: Q of
+   az_center, of pitch_acc, of both travels, R of both commands; :data:`ADJUSTED` lists
+   every knob the rule can move) that maximises min(az_center − 60 %, pitch_acc − 50 %)
    with travel ≤ ``travel_limit`` (slack under the +10 % limit for the blend between
    nodes), the bogie ends no worse than passive, the forces within Table IV and the disk
-   margins above 1.0 / 0.8 held as constraints (:func:`tune_node`).
+   margins above 1.0 / 0.8 held as constraints (:func:`tune_node`).  Few knobs keep the
+   neighbouring designs alike, and so the blend between them good: with the Kalman
+   filter's knobs free as well the nodes gain 0.5-1.5 points but the blend between two
+   payload nodes exceeds the travel limit by up to 2 points.
 2. **Coordinates in which the state keeps its meaning.** The design model's states are the
    vehicle's, the two actuator forces, the track filter's (z_w1, ż_w1: physical) and the
    Padé states of each wheel delay.  A Padé delay is realised as A₀/τ, B₀/√τ, C₀/√τ
@@ -63,7 +66,7 @@ from flexrail.runtime.plant.exact import close_loop, exact_rms
 from flexrail.runtime.plant.system import Plant
 
 __all__ = ["RULE", "COORDINATES", "SPEED_RANGE_KMH", "DEFAULT_SPEEDS_KMH", "DEFAULT_PAYLOADS",
-           "MUST", "AIM", "ADJUSTED", "operating_point", "delay_state_scale", "WeightRule",
+           "MUST", "AIM", "ADJUSTED", "DEFAULT_KNOBS", "operating_point", "delay_state_scale", "WeightRule",
            "NodeDesign",
            "ControllerFamily", "reference_rule", "design_node", "tune_node", "design_family",
            "PointResult", "judge_point"]
@@ -84,6 +87,8 @@ _TUNE_OMEGA = 2.0 * math.pi * np.geomspace(0.05, 300.0, 260)    # rad/s, as tune
 # the knobs a node's tune moves (log10 multipliers on the rule's weights)
 ADJUSTED = ("az_center", "pitch_acc", "travel_front", "travel_rear", "R", "ltr_q",
             "kalman_noise_scale")
+# what a node's tune moves by default: each group of knobs one variable
+DEFAULT_KNOBS = (("az_center",), ("pitch_acc",), ("travel_front", "travel_rear"), ("R",))
 
 
 def operating_point(params: Parameters, speed_kmh: float, payload: float) -> Parameters:
@@ -292,31 +297,44 @@ def _score(prob: _NodeProblem, w: RobustWeights, travel_limit: float,
     return min(m["az_center_reduction"], m["pitch_acc_reduction"]) + 10.0 * min(0.0, hard)
 
 
+def _spread(x, knobs) -> tuple[float, ...]:
+    """One value per :data:`ADJUSTED` knob from one per group of ``knobs``."""
+    out = dict.fromkeys(ADJUSTED, 0.0)
+    for group, v in zip(knobs, x):
+        for k in group:
+            out[k] = float(v)
+    return tuple(out.values())
+
+
 def tune_node(prob: _NodeProblem, rule: WeightRule, evaluations: int,
-              travel_limit: float = 9.5) -> tuple[float, ...]:
-    """The log10 multipliers of :class:`WeightRule` at a node: Nelder-Mead from 0 over
+              travel_limit: float = 9.5, knobs=DEFAULT_KNOBS) -> tuple[float, ...]:
+    """The log10 multipliers of :class:`WeightRule` at a node (one per :data:`ADJUSTED`
+    knob, each group of ``knobs`` moved together): Nelder-Mead from 0 over
     ``evaluations`` designs, each judged on the exact plant (module docstring)."""
-    n = len(ADJUSTED)
-    if evaluations <= 0:
-        return (0.0,) * n
+    unknown = sorted({k for g in knobs for k in g} - set(ADJUSTED))
+    if unknown:
+        raise ParameterError("knobs", unknown, f"knobs of {list(ADJUSTED)}")
+    n = len(knobs)
+    if evaluations <= 0 or n == 0:
+        return _spread((), knobs)
     res = scipy.optimize.minimize(
-        lambda x: -_score(prob, rule.at(prob.passive, x), travel_limit), np.zeros(n),
-        method="Nelder-Mead", options={"maxfev": int(evaluations), "xatol": 1e-3,
-                                       "initial_simplex": 0.3 * np.vstack(
-                                           [np.zeros(n), np.eye(n)])})
-    return tuple(float(a) for a in res.x)     # never worse than 0: the simplex holds it
+        lambda x: -_score(prob, rule.at(prob.passive, _spread(x, knobs)), travel_limit),
+        np.zeros(n), method="Nelder-Mead",
+        options={"maxfev": int(evaluations), "xatol": 1e-3,
+                 "initial_simplex": 0.3 * np.vstack([np.zeros(n), np.eye(n)])})
+    return _spread(res.x, knobs)           # never worse than 0: the simplex holds it
 
 
 def design_node(params: Parameters, model: GeneratedModel, speed_kmh: float,
                 payload: float, rule: WeightRule, evaluations: int = 0,
-                travel_limit: float = 9.5) -> NodeDesign:
+                travel_limit: float = 9.5, knobs=DEFAULT_KNOBS) -> NodeDesign:
     """The local design at one node (rule weights, tuned over ``evaluations`` designs)."""
     from threadpoolctl import threadpool_limits
     w0 = rule.weights
     with threadpool_limits(limits=1):
         prob = _problem(params, model, speed_kmh, payload, int(w0.design_pade_order),
                         w0.actuator_bandwidth_hz)
-        adjust = tune_node(prob, rule, evaluations, travel_limit)
+        adjust = tune_node(prob, rule, evaluations, travel_limit, knobs)
         w = rule.at(prob.passive, adjust)
         lqg = robust_on(prob.plant, prob.params, w, dt=None).lqg
     T = delay_state_scale(prob.plant, prob.sys.track.delays)
@@ -334,9 +352,9 @@ def _model(model_dir: str | None) -> GeneratedModel:
 
 
 def _node_job(args) -> NodeDesign:
-    params, model_dir, speed, payload, rule, evaluations, travel_limit = args
+    params, model_dir, speed, payload, rule, evaluations, travel_limit, knobs = args
     return design_node(params, _model(model_dir), speed, payload, rule, evaluations,
-                       travel_limit)
+                       travel_limit, knobs)
 
 
 def reference_rule(params: Parameters, model: GeneratedModel,
@@ -352,14 +370,16 @@ def reference_rule(params: Parameters, model: GeneratedModel,
 
 def design_family(params: Parameters, model_dir: str | None = None,
                   speeds_kmh=DEFAULT_SPEEDS_KMH, payloads=DEFAULT_PAYLOADS,
-                  evaluations: int = 150, travel_limit: float = 9.5,
-                  weights: RobustWeights | None = None, mapper=map) -> ControllerFamily:
+                  evaluations: int = 80, travel_limit: float = 9.5,
+                  weights: RobustWeights | None = None, knobs=DEFAULT_KNOBS,
+                  mapper=map) -> ControllerFamily:
     """The local designs on the grid and the rule.  ``mapper(fn, jobs)`` runs the node
     designs (``map``: here, one after the other; an executor's ``map``: in parallel)."""
     model = _model(model_dir)
     rule = reference_rule(params, model, weights)
+    knobs = tuple(tuple(g) for g in knobs)
     jobs = [(params, model_dir, float(s), float(p), rule, int(evaluations),
-             float(travel_limit)) for s in speeds_kmh for p in payloads]
+             float(travel_limit), knobs) for s in speeds_kmh for p in payloads]
     nodes = tuple(mapper(_node_job, jobs))
     prob = _problem(params, model, speeds_kmh[0], payloads[0],
                     int(rule.weights.design_pade_order), rule.weights.actuator_bandwidth_hz)
@@ -367,8 +387,9 @@ def design_family(params: Parameters, model_dir: str | None = None,
                             prob.plant.measurements, prob.plant.control_inputs,
                             rule.weights.actuator_bandwidth_hz,
                             int(rule.weights.design_pade_order),
-                            f"{rule.name}, tuned over {int(evaluations)} designs per node "
-                            f"(travel <= {travel_limit:g} %)")
+                            f"{rule.name}, {len(knobs)} knobs tuned over "
+                            f"{int(evaluations)} designs per node (travel <= "
+                            f"{travel_limit:g} %)")
 
 
 # ---------------------------------------------------------------- acceptance
