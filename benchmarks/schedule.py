@@ -10,6 +10,11 @@ parts 1-2), on the exact-delay plant with the 20 Hz actuators.
   (>= 60 / 50 %), the worst shortfall per speed and where;
 * the fixed 300 km/h design (ltr_20hz) on the same grid, for comparison.
 
+Measured on the shared 2-core machine (load 4-6 from other jobs), default grid 200, 240,
+280, 300, 320, 340, 360 km/h x payload 0, 0.5, 1, four knobs, 80 designs per node: family
+563 s with 2 workers; acceptance grid (165 points with margins) 49 s; 165/165 stable,
+165/165 meet the must, 81/165 the aim (worst 335 km/h, half load: -50.6 / -41.7 %).
+
     python benchmarks/schedule.py                 # the default grid, 80 designs/node
     python benchmarks/schedule.py --speeds 200,220,...  --evaluations 0 --jobs 1
 """
@@ -31,9 +36,9 @@ from threadpoolctl import threadpool_limits
 
 from flexrail.params import load_parameters, preset_path
 from flexrail.runtime.control.robust import design_robust, weights_of
-from flexrail.runtime.control.schedule import (AIM, DEFAULT_PAYLOADS, DEFAULT_SPEEDS_KMH,
-                                               MUST, design_family, judge_point,
-                                               operating_point)
+from flexrail.runtime.control.envelope import AIM, MUST, judge_point, operating_point
+from flexrail.runtime.control.schedule import (DEFAULT_PAYLOADS, DEFAULT_SPEEDS_KMH,
+                                               design_family)
 from flexrail.runtime.model import load_model, systems
 from flexrail.runtime.sweep.engines import pool_engine
 

@@ -15,8 +15,9 @@ import pytest
 from flexrail.errors import ParameterError
 from flexrail.params import FULL_PAYLOAD_KG, load_parameters, preset_path
 from flexrail.runtime.control.robust import design_robust, weights_of
-from flexrail.runtime.control.schedule import (AIM, MUST, RULE, PointResult, design_family,
-                                               judge_point, operating_point)
+from flexrail.runtime.control.envelope import (AIM, MUST, PointResult, judge_point,
+                                               operating_point)
+from flexrail.runtime.control.schedule import RULE, design_family
 from flexrail.runtime.model import load_model, systems
 from flexrail.runtime.plant.actuator import actuated_vehicle, with_actuator_lag
 from flexrail.runtime.plant.exact import exact_rms
@@ -200,3 +201,27 @@ def test_shortfall_names_the_worst_target_in_points():
     r2 = replace(r, improvement=dict(imp, travel_rear=-12.5))
     assert not r2.meets(MUST) and r2.shortfall(MUST) == pytest.approx(2.5)
     assert PointResult(300.0, 0.0, 0.1, None, None, None).shortfall() == math.inf
+
+
+def test_in_the_schedules_coordinates_the_delay_blocks_blend_exactly(tiny):
+    """The Padé states divided by sqrt(tau): their rows and columns of the design model are
+    linear in the speed (A0/tau, B0/tau), so the blend at 300 km/h is the design model
+    built there to rounding; in the model's own coordinates (B0/sqrt(tau)) it is not."""
+    from flexrail.runtime.control.design_model import design_plant
+    from flexrail.runtime.control.robust import actuator_design_model
+    base, model, fam = tiny
+    sy = systems(model, _point(base, 300.0, 0.0))
+    plant = actuator_design_model(design_plant(sy, 12), len(sy.states), 20.0)
+    d = [n for n, s in enumerate(plant.states) if s[0] == "d" and s[1].isdigit()]
+    T = np.ones(len(plant.states))
+    for n in d:
+        T[n] = math.sqrt(sy.track.delays[int(plant.states[n][1]) - 1])
+    want = plant.A * T[None, :] / T[:, None]
+    got = fam.matrices(300.0, 0.0)["A"]
+    _close(got[d, :], want[d, :], 1e-12)
+    _close(got[:, d], want[:, d], 1e-12)
+    own = [fam.node(i, 0) for i in (0, 1)]
+    raw = sum(0.5 * n.A[np.ix_(d, range(len(T)))] * n.scale[d, None] / n.scale[None, :]
+              for n in own)
+    err = np.max(np.abs(raw - plant.A[d, :])) / np.max(np.abs(plant.A[d, :]))
+    assert err > 1e-5
