@@ -214,8 +214,8 @@ def test_the_claim_about_a_smaller_R_is_what_the_run_prints(ran, default_run):
     assert got == list(m.groups())
     m = re.search(r"\(([\d.]+) m/s² against the default's ([\d.]+) m/s²\)", README)
     assert [_table3(out)["az_center"][1], _table3(default_run)["az_center"][1]] == list(m.groups())
-    m = re.search(r"`az_front` −([\d.]+) %\)", README)
-    cells = _table3(out)["az_front"]
+    m = re.search(r"`travel_front` \+([\d.]+) % over passive\)", README)
+    cells = _table3(out)["travel_front"]
     assert percent(cells[(len(cells) + 1) // 2]) == -float(m.group(1))
 
 
