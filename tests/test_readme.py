@@ -123,7 +123,7 @@ def test_the_c_snippet_compiles_against_the_generated_library_and_runs(ran, copy
     assert build.returncode == 0, build.stderr
     run = sh("./a.out", copy)
     assert run.returncode == 0, run.stderr
-    assert re.fullmatch(r"xdot\[0\] = \S+\n", run.stdout)
+    assert re.fullmatch(r"xdot\[0\] = \S+, fdot\[0\] = \S+\n", run.stdout)
 
 
 def test_the_toml_example_loads(tmp_path):
