@@ -18,8 +18,9 @@ GENERATED = ROOT / "generated"
 
 
 def _snapshot(folder: Path) -> dict[str, bytes]:
+    # (a __pycache__ that importing the generated module leaves is not generated output)
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
-            if p.is_file()}
+            if p.is_file() and "__pycache__" not in p.parts}
 
 
 def test_check_passes_on_committed_files(capsys):

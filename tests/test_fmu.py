@@ -63,6 +63,28 @@ def runtime_systems():
     return systems(load_model(), default_parameters())
 
 
+@pytest.fixture(scope="session")
+def built_paper(tmp_path_factory):
+    """The complete system and the controller FMUs of the paper's LQG (ideal actuators,
+    presets/paper_lqg.toml): the FMUs do not hold the model's actuators yet, so the
+    closed loop of two FMUs is the loop whose forces are the commands."""
+    from flexrail.derive.model import build_model
+    from flexrail.params import load_parameters, preset_path
+    from flexrail.runtime.model import load_model, systems
+    params = load_parameters(preset_path("paper_lqg"))
+    ctx = build_model(params).to_context()
+    trees = trees_from_context(ctx, params, ("complete", "controller"), "both", DT)
+    folder = tmp_path_factory.mktemp("fmus_paper")
+    paths = {}
+    for ident, files in trees.items():
+        so = build_binary(ident, files)
+        path = folder / f"{ident}.fmu"
+        path.write_bytes(fmu_emit.archive({**files, f"binaries/linux64/{ident}.so": so}))
+        paths[ident] = path
+    return {"ctx": ctx, "params": params, "trees": trees, "paths": paths,
+            "systems": systems(load_model(), params)}
+
+
 def _md(path):
     return fmpy.read_model_description(str(path))
 
@@ -376,16 +398,17 @@ def test_two_instances_with_different_parameters_give_their_own_results(built, t
 
 
 # ------------------------------------------------------------------ the closed loop
-def _lqg_python(runtime_systems):
-    """The shipped controller (as `generate` makes it) and its sampled-data loop on the
-    complete system the FMU holds (the generated Padé order)."""
+def _lqg_python(runtime_systems, params=None, content_hash=None):
+    """The controller of ``params`` (default: the shipped one, as `generate` makes it) and
+    its sampled-data loop on the complete system the FMU holds (the generated Padé
+    order)."""
     from flexrail.runtime.control.design import design_default
     from flexrail.runtime.control.discrete import sampled_data_loop
     from flexrail.runtime.control.export import export_design
     from flexrail.runtime.model import load_model
     model = load_model()
-    dlqg = export_design(design_default(default_parameters(), runtime_systems, DT),
-                         model.content_hash)
+    dlqg = export_design(design_default(params or default_parameters(), runtime_systems, DT),
+                         content_hash or model.content_hash)
     plant = runtime_systems.plant()
     return plant, dlqg, sampled_data_loop(plant, dlqg)
 
@@ -410,15 +433,16 @@ def _rms_standard_error(loop, n):
     return np.sqrt(var_ms) / (2 * np.sqrt(R0))
 
 
-def test_closed_loop_of_two_fmus_reproduces_the_sampled_data_rms(built, runtime_systems,
-                                                                 tmp_path):
+def test_closed_loop_of_two_fmus_reproduces_the_sampled_data_rms(built_paper, tmp_path):
     """Complete system + controller, co-simulated through FMPy's API at 1 ms.
 
     100 s recorded after 2 s settling: each RMS within 4 standard errors of the runtime's
     exact stationary RMS, and the record equal to the runtime's sampled-data loop driven by
     the same noise samples.
     """
-    plant, dlqg, loop = _lqg_python(runtime_systems)
+    built = built_paper
+    plant, dlqg, loop = _lqg_python(built["systems"], built["params"],
+                                    built["ctx"]["content_hash"])
     lqg_md_text = built["trees"]["flexrail_lqg"]["modelDescription.xml"]
     assert dlqg.design_hash in lqg_md_text          # the same controller as the FMU's
     pp, cp = built["paths"]["flexrail_complete"], built["paths"]["flexrail_lqg"]
