@@ -232,6 +232,7 @@ class ModalProjection:
     zeta: sp.Expr
 
 
+@lru_cache(maxsize=None)
 def modal_projection(mode: FreeFreeMode) -> ModalProjection:
     """Project (1) onto Y_m: multiply by Y_m, integrate over [0, L], use (Y'''' = β⁴Y).
 

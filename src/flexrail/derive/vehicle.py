@@ -21,6 +21,7 @@ from functools import cached_property
 
 import sympy as sp
 
+from flexrail.derive import algebra
 from flexrail.derive.beam import FreeFreeMode, bending_modes, modal_projection
 from flexrail.derive.symbols import Cp, Cs, Ib, It, Kp, Ks, L, Lb, Lw, Mb, Mt
 from flexrail.errors import DerivationError
@@ -165,32 +166,39 @@ class VehicleModel:
     @cached_property
     def _generalised_forces(self) -> sp.Matrix:
         """F = -∂V/∂q - ∂R/∂q̇ + ∂W_u/∂q, linear in q, q̇, z_w, ż_w, u."""
-        q, qd = sp.Matrix(self.coordinates), sp.Matrix(self.velocities)
-        F = (-sp.Matrix([self.potential_energy]).jacobian(q).T
-             - sp.Matrix([self.dissipation]).jacobian(qd).T
-             + sp.Matrix([self.actuator_work]).jacobian(q).T)
-        return F.applyfunc(sp.expand)
+        q, qd = self.coordinates, self.velocities
+        # each energy is a polynomial in these; differentiated term by term once expanded
+        variables = (q + qd + self.wheel_inputs[0] + self.wheel_inputs[1]
+                     + self.actuator_inputs)
+        forces = [[] for _ in q]
+        for energy, wrt, sign in ((self.potential_energy, q, -1), (self.dissipation, qd, -1),
+                                  (self.actuator_work, q, 1)):
+            terms = algebra.terms(algebra.expand(energy), variables)
+            for parts, new in zip(forces, algebra.gradient(terms, variables, wrt, sign)):
+                parts.extend(new)
+        return sp.Matrix([sp.Add(*parts) for parts in forces])
 
     @cached_property
     def mass_matrix(self) -> sp.Matrix:
         """∂²T/∂q̇² (diagonal: the modes are orthogonal to bounce, pitch and each other)."""
-        return sp.hessian(self.kinetic_energy, self.velocities)
+        return algebra.hessian(self.kinetic_energy, self.velocities)
 
     @cached_property
     def stiffness_matrix(self) -> sp.Matrix:
-        return -self._generalised_forces.jacobian(self.coordinates)
+        return -algebra.linear_coefficients(self._generalised_forces, self.coordinates)
 
     @cached_property
     def damping_matrix(self) -> sp.Matrix:
-        return -self._generalised_forces.jacobian(self.velocities)
+        return -algebra.linear_coefficients(self._generalised_forces, self.velocities)
 
     @cached_property
     def input_matrices(self) -> dict[str, sp.Matrix]:
         """Generalised-force input matrices for z_w, ż_w and u."""
         F = self._generalised_forces
         zw, zwd = self.wheel_inputs
-        return {"zw": F.jacobian(zw), "zw_dot": F.jacobian(zwd),
-                "u": F.jacobian(self.actuator_inputs)}
+        coefficients = algebra.linear_coefficients
+        return {"zw": coefficients(F, zw), "zw_dot": coefficients(F, zwd),
+                "u": coefficients(F, self.actuator_inputs)}
 
     def equations_of_motion(self) -> list[sp.Eq]:
         """M q̈ = F for each coordinate, for display: the corrected (10)-(15) and (7)."""
@@ -227,10 +235,11 @@ class VehicleModel:
         T = self.transformation
         Tinv = T.inv()
         Minv = sp.diag(*[1 / self.mass_matrix[i, i] for i in range(n)])
-        G = T * Minv
-        blocks = {"K": (G * self.stiffness_matrix * Tinv).applyfunc(sp.expand),
-                  "C": (G * self.damping_matrix * Tinv).applyfunc(sp.expand)}
-        blocks.update({k: (G * v).applyfunc(sp.expand) for k, v in self.input_matrices.items()})
+        mul = algebra.matmul           # the products, expanded
+        G = mul(T, Minv)
+        blocks = {"K": mul(mul(G, self.stiffness_matrix), Tinv),
+                  "C": mul(mul(G, self.damping_matrix), Tinv)}
+        blocks.update({k: mul(G, v) for k, v in self.input_matrices.items()})
         return blocks
 
     @cached_property
@@ -300,14 +309,12 @@ class VehicleModel:
         def body_acc(point: str) -> tuple[sp.Matrix, sp.Matrix]:
             # z̈(x) = z̈_b + (x - L/2) θ̈_b + Σ Y_m(x) q̈_m with z_b = (z1+z2)/2, θ_b = (z2-z1)/(2Lb)
             at = self.points[point]
-            w1 = sp.Rational(1, 2) - (at - L / 2) / (2 * Lb)
-            w2 = sp.Rational(1, 2) + (at - L / 2) / (2 * Lb)
-            C = w1 * Cacc[0, :] + w2 * Cacc[1, :]
-            D = w1 * Dacc[0, :] + w2 * Dacc[1, :]
-            for m, Y in enumerate(self.shape_symbols[point]):
-                C += Y * Cacc[6 + m, :]
-                D += Y * Dacc[6 + m, :]
-            return C, D
+            w1 = algebra.expand(sp.Rational(1, 2) - (at - L / 2) / (2 * Lb))
+            w2 = algebra.expand(sp.Rational(1, 2) + (at - L / 2) / (2 * Lb))
+            weights = [w1, w2, *self.shape_symbols[point]]
+            rows = [0, 1, *range(6, 6 + self.n_modes)]
+            return tuple(algebra.combination([(w, M[r, :]) for w, r in zip(weights, rows)])
+                         for M in (Cacc, Dacc))
 
         def travel(j: int, point: str) -> tuple[sp.Matrix, sp.Matrix]:
             rigid = RIGID_STATES[j]
@@ -319,8 +326,9 @@ class VehicleModel:
 
         catalogue = {
             "az_center": lambda: body_acc("c"),
-            "pitch_acc": lambda: ((Cacc[1, :] - Cacc[0, :]) / (2 * Lb),
-                                  (Dacc[1, :] - Dacc[0, :]) / (2 * Lb)),
+            "pitch_acc": lambda: tuple(algebra.combination([(1 / (2 * Lb), M[1, :]),
+                                                            (-1 / (2 * Lb), M[0, :])])
+                                       for M in (Cacc, Dacc)),
             "travel_front": lambda: travel(0, "l1"),
             "travel_rear": lambda: travel(1, "l2"),
             "az_front": lambda: body_acc("l1"),
@@ -334,10 +342,17 @@ class VehicleModel:
             if name not in catalogue:
                 raise DerivationError(f"output signal {name!r} is not in the catalogue; "
                                       f"known: {', '.join(catalogue)}")
-            C, D = catalogue[name]()
-            rows_C.append(C.applyfunc(sp.expand))
-            rows_D.append(D.applyfunc(sp.expand))
+            if name not in self._signal_rows:    # each signal derived once per model
+                C, D = catalogue[name]()
+                self._signal_rows[name] = (algebra.expand_matrix(C), algebra.expand_matrix(D))
+            C, D = self._signal_rows[name]
+            rows_C.append(C)
+            rows_D.append(D)
         return sp.Matrix.vstack(*rows_C), sp.Matrix.vstack(*rows_D)
+
+    @cached_property
+    def _signal_rows(self) -> dict[str, tuple[sp.Matrix, sp.Matrix]]:
+        return {}
 
     def matrices(self, measurements=DEFAULT_MEASUREMENTS) -> dict[str, sp.Matrix]:
         """All of (16): A, B1, B2, B3, C1, D1 (measurements), C2, D (performance)."""
