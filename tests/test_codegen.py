@@ -66,3 +66,26 @@ def test_generated_files_identical_across_hash_seeds(tmp_path):
         outs.append({p.relative_to(out): p.read_bytes() for p in sorted(out.rglob("*"))
                      if p.is_file()})
     assert outs[0] == outs[1] and len(outs[0]) >= 4
+
+
+@pytest.mark.parametrize("n_modes", [1, 2])
+def test_evaluate_is_lambdify_with_cse_bit_for_bit(n_modes):
+    """``evaluate`` hands the program's own CSE to ``lambdify``: the floats are those of
+    ``lambdify(..., cse=True)`` over the matrices, to the last bit."""
+    from flexrail.derive import track
+    from flexrail.derive.vehicle import VehicleModel
+    from flexrail.params import TRACK_SCHEMA, VEHICLE_SCHEMA, load_parameters
+    params = load_parameters(None, ["Ks=410000", "EI=4.1e9"], n_modes)
+    values = params.symbol_values()
+    vm = VehicleModel(n_modes)
+    mats = track.complete_system(vm.matrices(params.lqg.sensors),
+                                 track.track_model(params.pade_order))
+    names = tuple(s.name for s in VEHICLE_SCHEMA + TRACK_SCHEMA)
+    prog = codegen.matrix_program(names, vm.shape_definitions, mats)
+    got = codegen.evaluate(prog, len(vm.shape_definitions), values)
+    subs = {sp.Symbol(k, positive=True): v for k, v in values.items()}
+    defs = {s: float(e.xreplace(subs).evalf(20)) for s, e in vm.shape_definitions}
+    f = sp.lambdify(list(defs) + list(subs), list(mats.values()), "numpy", cse=True)
+    want = {k: tuple(tuple(float(v) for v in row) for row in np.asarray(arr, dtype=float))
+            for k, arr in zip(mats, f(*defs.values(), *subs.values()))}
+    assert got == want

@@ -71,6 +71,38 @@ def matrix_program(parameters: tuple[str, ...],
     return MatrixProgram(parameters, temporaries, tuple(out))
 
 
+def evaluate(program: MatrixProgram, n_definitions: int,
+             values: dict[str, float]) -> dict[str, tuple[tuple[float, ...], ...]]:
+    """The program's matrices at ``values``, row-major floats, by ``lambdify`` on its CSE.
+
+    The numbers are those of ``sp.lambdify(args, matrices, "numpy", cse=True)``, which
+    :mod:`flexrail.derive.model` used before: the definitions evaluated first (each to 20
+    digits, then a float), then the same straight-line numpy code.  ``cse=True`` would run
+    ``sp.cse`` over the matrices again and find the same temporaries as
+    :func:`matrix_program` (the same expressions, order ``canonical``); here the program's
+    own CSE is handed to ``lambdify`` instead, its temporaries renamed to the ``x0, x1, ...``
+    that ``sp.cse`` gives, so the printed code is the same line for line.
+    """
+    import numpy as np
+    definitions = program.temporaries[:n_definitions]
+    subs = {sp.Symbol(k, positive=True): v for k, v in values.items()}
+    defs = {sym: float(expr.xreplace(subs).evalf(20)) for sym, expr in definitions}
+    rename = {t: x for (t, _), x in zip(program.temporaries[n_definitions:],
+                                        sp.numbered_symbols("x"))}
+    cses = [(rename[t], e.xreplace(rename)) for t, e in program.temporaries[n_definitions:]]
+    reduced = []
+    for _, (rows, cols), cells in program.matrices:
+        M = sp.zeros(rows, cols)
+        for i, j, e in cells:
+            M[i, j] = e.xreplace(rename)
+        reduced.append(M)
+    f = sp.lambdify(list(defs) + list(subs), reduced, "numpy", cse=lambda exprs: (cses, exprs),
+                    use_imps=False)
+    arrays = f(*defs.values(), *subs.values())
+    return {name: tuple(tuple(float(v) for v in row) for row in np.asarray(arr, dtype=float))
+            for (name, _, _), arr in zip(program.matrices, arrays)}
+
+
 def _rational(r: sp.Rational) -> str:
     """A rational as a double literal: exact when the denominator is a power of two."""
     q = int(r.q)

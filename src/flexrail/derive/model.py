@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 import sympy as sp
 
 from flexrail import __version__
@@ -15,22 +14,11 @@ from flexrail.params import MAX_PADE_ORDER, PERFORMANCE_OUTPUTS, TRACK_SCHEMA, V
 LANGUAGES = ("python", "c")
 
 
-def _numeric(matrices: dict[str, sp.Matrix], definitions, values: dict[str, float]):
-    """Evaluate matrices at ``values`` (definitions substituted first), row-major floats."""
-    subs = {sp.Symbol(k, positive=True): v for k, v in values.items()}
-    defs = {sym: float(expr.xreplace(subs).evalf(20)) for sym, expr in definitions}
-    names = list(matrices)
-    f = sp.lambdify(list(defs) + list(subs), [matrices[n] for n in names], "numpy", cse=True)
-    arrays = f(*defs.values(), *subs.values())
-    return {name: tuple(tuple(float(v) for v in row) for row in np.asarray(arr, dtype=float))
-            for name, arr in zip(names, arrays)}
-
-
 def _system(parameters, definitions, matrices, states, inputs, outputs, values) -> SystemIR:
     program = codegen.matrix_program(parameters, definitions, matrices)
     code = {lang: codegen.print_program(program, lang) for lang in LANGUAGES}
-    return SystemIR(tuple(states), inputs, outputs, _numeric(matrices, definitions, values),
-                    code, tuple(parameters))
+    return SystemIR(tuple(states), inputs, outputs,
+                    codegen.evaluate(program, len(definitions), values), code, tuple(parameters))
 
 
 def build_model(params: Parameters) -> ModelIR:
