@@ -194,8 +194,9 @@ def check_modes(modes: tuple[FreeFreeMode, ...], tol: float = 1e-20) -> dict[str
         funcs = []
         for mode in modes:
             expr = mode.shape(xi)
-            funcs.append((_memo(sp.lambdify(xi, expr, "mpmath")),
-                          _memo(sp.lambdify(xi, sp.diff(expr, xi, 2), "mpmath")),
+            # Y and Y'' in one function: cosh λξ, sinh λξ, cos λξ, sin λξ once per node
+            both = _memo(sp.lambdify(xi, (expr, sp.diff(expr, xi, 2)), "mpmath", cse=True))
+            funcs.append((lambda u, f=both: f(u)[0], lambda u, f=both: f(u)[1],
                           mpmath.mpf(str(mode.lam))))
         quad = mpmath.quad
         for i, (Y, Ydd, lm) in enumerate(funcs):
