@@ -10,6 +10,7 @@ or ``c`` (C99, ``<math.h>``); the emitters place those strings into templates.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
@@ -97,7 +98,7 @@ def evaluate(program: MatrixProgram, n_definitions: int,
             M[i, j] = e.xreplace(rename)
         reduced.append(M)
     f = sp.lambdify(list(defs) + list(subs), reduced, "numpy", cse=lambda exprs: (cses, exprs),
-                    use_imps=False)
+                    use_imps=False, printer=_LambdifyPrinter())
     arrays = f(*defs.values(), *subs.values())
     return {name: tuple(tuple(float(v) for v in row) for row in np.asarray(arr, dtype=float))
             for (name, _, _), arr in zip(program.matrices, arrays)}
@@ -111,7 +112,35 @@ def _rational(r: sp.Rational) -> str:
     return f"({int(r.p)}.0/{q}.0)"
 
 
-class _NumericPrinting:
+@lru_cache(maxsize=16384)
+def _ordered_terms(expr: sp.Expr, order) -> tuple[sp.Expr, ...]:
+    return tuple(expr.as_ordered_terms(order=order))
+
+
+class _OrderedTermsOnce:
+    """Printers that sort the terms of each sum once, whichever printer sees it first.
+
+    The same expressions are printed for numpy, Python and C; sorting the terms of a sum
+    (``as_ordered_terms``) is a third of the printing.  The order is a function of the
+    expression alone, so remembering it changes nothing that is printed.
+    """
+
+    def _as_ordered_terms(self, expr, order=None):
+        order = order or self.order
+        if order in ("old", "none"):
+            return super()._as_ordered_terms(expr, order=order)
+        return list(_ordered_terms(expr, order))
+
+
+class _LambdifyPrinter(_OrderedTermsOnce, NumPyPrinter):
+    """The printer ``lambdify(..., "numpy")`` makes for itself, with its settings."""
+
+    def __init__(self):
+        super().__init__({"fully_qualified_modules": False, "inline": True,
+                          "allow_unknown_functions": True, "user_functions": {}})
+
+
+class _NumericPrinting(_OrderedTermsOnce):
     """Shared by both printers: doubles at full precision, short integer powers expanded.
 
     ``x**3`` becomes ``(x*x*x)`` and ``x**-1`` ``(1.0/x)``; the parentheses matter because the
