@@ -28,8 +28,38 @@ class MatrixProgram:
     matrices: tuple[tuple[str, tuple[int, int], tuple[tuple[int, int, sp.Expr], ...]], ...]
 
 
+_FREE_SYMBOLS_OF: dict[type, object] = {}
+
+
+def _free_symbol_names(exprs) -> set[str]:
+    """The names of the free symbols of all ``exprs`` together: Basic's ``free_symbols``
+    (the union over the arguments) with every shared subexpression visited once."""
+    basic = sp.Basic.__dict__["free_symbols"]
+    names, seen, stack = set(), set(), list(exprs)
+    while stack:
+        e = stack.pop()
+        if e in seen:
+            continue
+        seen.add(e)
+        if e.is_Symbol:
+            names.add(e.name)
+            continue
+        kind = type(e)
+        if kind not in _FREE_SYMBOLS_OF:
+            _FREE_SYMBOLS_OF[kind] = next(c.__dict__["free_symbols"] for c in kind.__mro__
+                                          if "free_symbols" in c.__dict__)
+        if _FREE_SYMBOLS_OF[kind] is basic:
+            stack.extend(e.args)
+        else:                          # bound variables (Integral, Derivative, ...)
+            names.update(sym.name for sym in e.free_symbols)
+    return names
+
+
 def check_free_symbols(exprs, declared: set[str], what: str) -> None:
     """Raise if an expression has a free symbol that is not a declared argument."""
+    exprs = list(exprs)
+    if _free_symbol_names(exprs) <= declared:
+        return
     for expr in exprs:
         for sym in sorted(expr.free_symbols, key=str):
             if sym.name not in declared:
