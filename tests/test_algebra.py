@@ -24,6 +24,7 @@ x, y, z = sp.symbols("x y z", real=True)
     (x * Ks + y) ** 3 / (2 * Lb) - (x - y) * (x + y) * sp.Rational(-5, 7),
     3 * (x + 1) * (Lb * y - 1 / Lw) * z - 3 * x * z,
     x / (Ks + Cs) + sp.sqrt(Lb) * (x + y),
+    (x + y) / (Mb * (2 * Lb + 2 * Lw)) + z / Mb,
 ])
 def test_expand_is_sympys(expr):
     assert algebra.expand(expr) == sp.expand(expr)
@@ -35,6 +36,10 @@ def test_matmul_and_combination_are_expanded_products():
     assert algebra.matmul(A, B) == (A * B).applyfunc(sp.expand)
     assert algebra.combination([(y, A), (1 / (2 * Lb), B)]) == (y * A + B / (2 * Lb)).applyfunc(
         sp.expand)
+    # a sum in a denominator: expand multiplies it out with the other factors
+    A = sp.Matrix([[x / (2 * Lb + 2 * Lw), Ks]])
+    B = sp.Matrix([[1 / Mb], [y]])
+    assert algebra.matmul(A, B) == (A * B).applyfunc(sp.expand)
 
 
 def test_gradient_and_coefficients_are_jacobians():

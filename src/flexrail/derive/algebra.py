@@ -21,13 +21,16 @@ from flexrail.errors import DerivationError
 
 def expand(expr: sp.Expr) -> sp.Expr:
     """``sp.expand(expr)`` for sums and products of monomials and positive integer powers
-    of sums (anything else goes to ``sp.expand`` itself)."""
+    of sums (anything else, e.g. a product with a sum in its denominator, goes to
+    ``sp.expand`` itself)."""
     if expr.is_Atom:
         return expr
     if expr.is_Add:
         args = [expand(a) for a in expr.args]
         return expr if all(a is b for a, b in zip(args, expr.args)) else sp.Add(*args)
     if expr.is_Mul:
+        if _sum_in_denominator(expr):
+            return sp.expand(expr)     # expand also multiplies out the denominator
         args = [expand(f) for f in expr.args]
         if all(a is b and not a.is_Add for a, b in zip(args, expr.args)):
             return expr
@@ -47,9 +50,16 @@ def expand_matrix(M: sp.MatrixBase) -> sp.Matrix:
     return M.applyfunc(expand)
 
 
+def _sum_in_denominator(term: sp.Expr) -> bool:
+    return any(f.is_Pow and not f.base.is_Atom and f.exp.is_negative
+               for f in sp.Mul.make_args(term))
+
+
 def _products(factors) -> list[sp.Expr]:
-    """The terms of the expanded product of expanded factors: one Mul per choice of term."""
-    return [sp.Mul(*combo) for combo in product(*[sp.Add.make_args(f) for f in factors])]
+    """The terms of the expanded product of expanded factors: one Mul per choice of term
+    (``sp.expand`` of those with a sum in the denominator, which it multiplies out)."""
+    out = [sp.Mul(*combo) for combo in product(*[sp.Add.make_args(f) for f in factors])]
+    return [sp.expand(t) if _sum_in_denominator(t) else t for t in out]
 
 
 def matmul(A: sp.MatrixBase, B: sp.MatrixBase) -> sp.Matrix:

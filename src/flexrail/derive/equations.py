@@ -40,13 +40,23 @@ def _with_lambda(expr, modes):
         return expr.applyfunc(lambda e: _with_lambda(e, modes))
     subs = {}
     for f in expr.atoms(sp.Float):
-        for mode in modes:
-            lam = sp.Float(mode.lam, 30)
-            for k in (4, 3, 2, 1):
-                for r in (sp.Integer(1), sp.Rational(1, 2), sp.Integer(2)):
-                    if abs(f - r * lam**k) <= sp.Float("1e-20") * abs(f):
-                        subs.setdefault(f, r * _lambda_symbol(mode.index) ** k)
+        for value, symbolic in _lambda_powers(tuple(modes)):
+            if abs(f - value) <= sp.Float("1e-20") * abs(f):
+                subs.setdefault(f, symbolic)
     return expr.xreplace(subs)
+
+
+@lru_cache(maxsize=None)
+def _lambda_powers(modes) -> tuple[tuple[sp.Float, sp.Expr], ...]:
+    """(r·λ_m^k as a 30-digit float, r·λ_m^k with the symbol λ_m) in :func:`_with_lambda`'s
+    order of preference."""
+    out = []
+    for mode in modes:
+        lam = sp.Float(mode.lam, 30)
+        for k in (4, 3, 2, 1):
+            for r in (sp.Integer(1), sp.Rational(1, 2), sp.Integer(2)):
+                out.append((r * lam**k, r * _lambda_symbol(mode.index) ** k))
+    return tuple(out)
 
 
 def derivation_equations(vm, tm, mats, values: Mapping[str, float] | None = None

@@ -23,6 +23,7 @@ import math
 import mpmath
 import sympy as sp
 
+from flexrail.derive import algebra
 from flexrail.derive.symbols import Av, Lb, Lw, Omega_c, Omega_s, V, s
 from flexrail.errors import DerivationError, ParameterError
 
@@ -229,9 +230,13 @@ def complete_system(vehicle: dict[str, sp.Matrix], track: TrackModel) -> dict[st
     """
     A, B1, B2, B3 = (vehicle[k] for k in ("A", "B1", "B2", "B3"))
     nx, nw = A.shape[0], track.Aw.shape[0]
-    top = (B1 * track.Cw * track.Aw + B2 * track.Cw).applyfunc(sp.expand)
+    # the products expanded as they are formed (algebra.matmul: expand_matrix(X * Y))
+    Cw, Aw, Bw = (algebra.expand_matrix(M) for M in (track.Cw, track.Aw, track.Bw))
+    B1Cw = algebra.matmul(algebra.expand_matrix(B1), Cw)
+    top = algebra.combination([(1, algebra.matmul(B1Cw, Aw)),
+                               (1, algebra.matmul(algebra.expand_matrix(B2), Cw))])
     At = sp.Matrix.vstack(sp.Matrix.hstack(A, top), sp.Matrix.hstack(sp.zeros(nw, nx), track.Aw))
-    Bt1 = sp.Matrix.vstack((B1 * track.Cw * track.Bw).applyfunc(sp.expand), track.Bw)
+    Bt1 = sp.Matrix.vstack(algebra.matmul(B1Cw, Bw), track.Bw)
     Bt2 = sp.Matrix.vstack(B3, sp.zeros(nw, B3.shape[1]))
     out = {"A": At, "B1": Bt1, "B2": Bt2}
     for key in ("C1", "C2"):
