@@ -47,13 +47,19 @@ def boundary_condition_matrix() -> sp.Matrix:
 
     Free ends carry neither bending moment (EI Y'') nor shear force (EI Y''').
     """
+    return sp.Matrix(_boundary_condition_rows())
+
+
+@lru_cache(maxsize=None)
+def _boundary_condition_rows() -> tuple[tuple[sp.Expr, ...], ...]:
+    """The rows of :func:`boundary_condition_matrix`, derived once (it has three users)."""
     Y = general_solution()
     rows = []
     for point in (0, 1):
         for order in (2, 3):
             form = sp.expand(sp.diff(Y, xi, order).subs(xi, point) / lam**order)
-            rows.append([form.coeff(c) for c in _a])
-    return sp.Matrix(rows)
+            rows.append(tuple(form.coeff(c) for c in _a))
+    return tuple(rows)
 
 
 @lru_cache(maxsize=None)
