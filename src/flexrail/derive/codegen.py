@@ -147,13 +147,30 @@ def _ordered_terms(expr: sp.Expr, order) -> tuple[sp.Expr, ...]:
     return tuple(expr.as_ordered_terms(order=order))
 
 
-class _OrderedTermsOnce:
-    """Printers that sort the terms of each sum once, whichever printer sees it first.
+_PRINTED: dict[type, dict[sp.Basic, str]] = {}
 
-    The same expressions are printed for numpy, Python and C; sorting the terms of a sum
-    (``as_ordered_terms``) is a third of the printing.  The order is a function of the
-    expression alone, so remembering it changes nothing that is printed.
+
+class _OrderedTermsOnce:
+    """Printers that sort the terms of each sum once, whichever printer sees it first, and
+    print each expression once per kind of printer.
+
+    The same expressions are printed for numpy, Python and C, and the vehicle's program
+    shares about half of its expressions with the complete system's; sorting the terms of
+    a sum (``as_ordered_terms``) is a third of the printing.  Both the order and the
+    printed text are functions of the expression alone (``==`` is structural, a Float's
+    precision included), so remembering them changes nothing that is printed.
     """
+
+    def doprint(self, expr, assign_to=None):
+        if assign_to is not None or not isinstance(expr, sp.Basic) or expr.is_Matrix:
+            return super().doprint(expr, assign_to)
+        printed = _PRINTED.setdefault(type(self), {})
+        text = printed.get(expr)
+        if text is None:
+            if len(printed) > 50000:
+                printed.clear()
+            text = printed[expr] = super().doprint(expr)
+        return text
 
     def _as_ordered_terms(self, expr, order=None):
         order = order or self.order
