@@ -225,7 +225,7 @@ class VehicleModel:
         q = self.coordinates
         zb, thb = q[0], q[1]
         rows = [zb - Lb * thb, zb + Lb * thb, *self._bogie_frame_points(q), *q[6:]]
-        return sp.Matrix(rows).jacobian(q)
+        return algebra.linear_coefficients([algebra.expand(r) for r in rows], q)
 
     @cached_property
     def table_iii_blocks(self) -> dict[str, sp.Matrix]:
