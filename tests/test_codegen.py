@@ -68,10 +68,15 @@ def test_generated_files_identical_across_hash_seeds(tmp_path):
     assert outs[0] == outs[1] and len(outs[0]) >= 4
 
 
-@pytest.mark.parametrize("n_modes", [1, 2])
-def test_evaluate_is_lambdify_with_cse_bit_for_bit(n_modes):
-    """``evaluate`` hands the program's own CSE to ``lambdify``: the floats are those of
+@pytest.mark.parametrize("n_modes, mirrored", [(1, True), (2, True), (1, False)])
+def test_evaluate_is_lambdify_with_cse_bit_for_bit(n_modes, mirrored, monkeypatch):
+    """``evaluate`` does the arithmetic of the program's own CSE as its numpy code would
+    (or, ``mirrored=False``, hands that CSE to ``lambdify``): the floats are those of
     ``lambdify(..., cse=True)`` over the matrices, to the last bit."""
+    if not mirrored:
+        def refuse(*args):
+            raise codegen._NotMirrored("forced")
+        monkeypatch.setattr(codegen, "_evaluate_as_printed", refuse)
     from flexrail.derive import track
     from flexrail.derive.vehicle import VehicleModel
     from flexrail.params import TRACK_SCHEMA, VEHICLE_SCHEMA, load_parameters
@@ -89,3 +94,17 @@ def test_evaluate_is_lambdify_with_cse_bit_for_bit(n_modes):
     want = {k: tuple(tuple(float(v) for v in row) for row in np.asarray(arr, dtype=float))
             for k, arr in zip(mats, f(*defs.values(), *subs.values()))}
     assert got == want
+
+
+def test_printed_value_is_the_printed_numpy_code():
+    """Each construct ``_PrintedValue`` mirrors gives the float of ``lambdify``'s code."""
+    x, y, z = sp.symbols("x y z", positive=True)
+    exprs = [sp.Rational(2, 3) * x * y / (z**2 * a) - sp.Rational(7, 5) * b + 3,
+             -x / (y * z) + sp.sqrt(x) / sp.sqrt(y * c) - 1 / sp.sqrt(z),
+             sp.Float("0.982502214576238067839304055294") * x**3 - x ** sp.Rational(3, 2),
+             -(x + y) ** 2 / (a + b) + 2 * c ** -3, x**-1 - y**-2 * z,
+             -sp.Float("1.5") * a * b / c + sp.Rational(-1, 7) / (x * y) ** 2]
+    vals = {x: 0.37, y: 1.9, z: 2.3e3, a: 7.1e-4, b: 1.3, c: 33.0}
+    want = sp.lambdify(list(vals), exprs, "numpy")(*vals.values())
+    value = codegen._PrintedValue(dict(vals))
+    assert [float(value(e)) for e in exprs] == [float(w) for w in want]

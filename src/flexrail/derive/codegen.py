@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import sympy as sp
+from sympy.core.mul import _keep_coeff
 from sympy.printing.c import C99CodePrinter
 from sympy.printing.numpy import NumPyPrinter
 
@@ -104,23 +105,35 @@ def matrix_program(parameters: tuple[str, ...],
 
 def evaluate(program: MatrixProgram, n_definitions: int,
              values: dict[str, float]) -> dict[str, tuple[tuple[float, ...], ...]]:
-    """The program's matrices at ``values``, row-major floats, by ``lambdify`` on its CSE.
+    """The program's matrices at ``values``, row-major floats.
 
     The numbers are those of ``sp.lambdify(args, matrices, "numpy", cse=True)``, which
-    :mod:`flexrail.derive.model` used before: the definitions evaluated first (each to 20
-    digits, then a float), then the same straight-line numpy code.  ``cse=True`` would run
-    ``sp.cse`` over the matrices again and find the same temporaries as
-    :func:`matrix_program` (the same expressions, order ``canonical``); here the program's
-    own CSE is handed to ``lambdify`` instead, its temporaries renamed to the ``x0, x1, ...``
-    that ``sp.cse`` gives, so the printed code is the same line for line.
+    :mod:`flexrail.derive.model` used before, to the bit: the definitions evaluated first
+    (each to 20 digits, then a float), then the straight-line numpy code of the CSE.
+    ``cse=True`` would run ``sp.cse`` over the matrices again and find the same temporaries
+    as :func:`matrix_program` (the same expressions, order ``canonical``), so the program's
+    own CSE is used.  Its arithmetic is done as the printed numpy code would do it
+    (:class:`_PrintedValue`), without printing and compiling that code; an expression it
+    does not mirror sends the program to ``lambdify`` (temporaries renamed to the
+    ``x0, x1, ...`` that ``sp.cse`` gives, so the code is the same line for line).
     """
     import numpy as np
     definitions = program.temporaries[:n_definitions]
     subs = {sp.Symbol(k, positive=True): v for k, v in values.items()}
     defs = {sym: float(expr.xreplace(subs).evalf(20)) for sym, expr in definitions}
-    rename = {t: x for (t, _), x in zip(program.temporaries[n_definitions:],
-                                        sp.numbered_symbols("x"))}
-    cses = [(rename[t], e.xreplace(rename)) for t, e in program.temporaries[n_definitions:]]
+    temporaries = program.temporaries[n_definitions:]
+    names = {s.name for s in subs} | {s.name for s in defs}
+    if not any(n[:1] in "tuvwx" for n in names):
+        # the arithmetic follows the printed order of terms and factors, which compares
+        # symbols by name: with no other name between "t..." and "x...", the temporaries
+        # t0, t1, ... sort as x0, x1, ... would, so they need no renaming
+        try:
+            return _evaluate_as_printed(program, defs, subs, temporaries,
+                                        [cells for _, _, cells in program.matrices])
+        except _NotMirrored:
+            pass
+    rename = {t: x for (t, _), x in zip(temporaries, sp.numbered_symbols("x"))}
+    cses = [(rename[t], e.xreplace(rename)) for t, e in temporaries]
     reduced = []
     for _, (rows, cols), cells in program.matrices:
         M = sp.zeros(rows, cols)
@@ -132,6 +145,111 @@ def evaluate(program: MatrixProgram, n_definitions: int,
     arrays = f(*defs.values(), *subs.values())
     return {name: tuple(tuple(float(v) for v in row) for row in np.asarray(arr, dtype=float))
             for (name, _, _), arr in zip(program.matrices, arrays)}
+
+
+class _NotMirrored(Exception):
+    """An expression :class:`_PrintedValue` does not mirror (``lambdify`` then prints it)."""
+
+
+class _PrintedValue:
+    """The float that the numpy code ``lambdify`` prints for an expression computes.
+
+    Printing the program as numpy code and compiling it costs more than the arithmetic.
+    This walks each expression and does the arithmetic of the text ``NumPyPrinter`` would
+    print for it, in the same order: the terms of a sum in ``as_ordered_terms`` order, added
+    left to right; a product's factors in ``as_ordered_factors`` order, its numerator
+    multiplied left to right and divided by the product of its denominator
+    (``CodePrinter._print_Mul``: a negative coefficient printed as a leading minus, a
+    rational coefficient as ``(p/q)``, a negative power as a factor of the denominator);
+    ``x**n`` with an integer ``n`` (a float ``n`` when negative), ``sqrt`` for the
+    power 1/2 and ``1/sqrt`` for -1/2; integers as Python ints, rationals as ``p/q``,
+    floats from their printed digits.  Signs are applied where the text has them; IEEE
+    negation is exact, so ``a - b`` is ``a + (-b)`` to the bit.  Anything else raises
+    :class:`_NotMirrored`.  The test suite checks the floats against ``lambdify``'s.
+    """
+
+    def __init__(self, env):
+        import numpy as np
+        self.env = env
+        self.sqrt = np.sqrt
+        self.printer = _LambdifyPrinter()
+
+    def __call__(self, expr):
+        if expr.is_Symbol:
+            return self.env[expr]
+        if expr.is_Number:
+            return self.number(expr)
+        if expr.is_Add:
+            terms = _ordered_terms(expr, None)
+            value = self(terms[0])
+            for term in terms[1:]:
+                value = value + self(term)
+            return value
+        if expr.is_Mul:
+            return self.mul(expr)
+        if expr.is_Pow:
+            return self.pow(expr)
+        raise _NotMirrored(type(expr).__name__)
+
+    def number(self, x):
+        if x.is_Integer:
+            return int(x)
+        if x.is_Rational:
+            return int(x.p) / int(x.q)
+        if x.is_Float:
+            return float(self.printer._print_Float(x))
+        raise _NotMirrored(type(x).__name__)
+
+    def mul(self, expr):
+        c, e = expr.as_coeff_Mul()
+        negative = c < 0
+        if negative:
+            expr = _keep_coeff(-c, e)
+        numerator, denominator = [], []
+        for item in expr.as_ordered_factors():
+            if item.is_Pow and item.exp.is_Rational and item.exp.is_negative:
+                if item.exp != -1:
+                    denominator.append(sp.Pow(item.base, -item.exp, evaluate=False))
+                else:
+                    denominator.append(sp.Pow(item.base, -item.exp))
+            else:
+                numerator.append(item)
+        value = self(numerator[0]) if numerator else 1
+        for item in numerator[1:]:
+            value = value * self(item)
+        if denominator:
+            d = self(denominator[0])
+            for item in denominator[1:]:
+                d = d * self(item)
+            value = value / d
+        return -value if negative else value
+
+    def pow(self, expr):
+        base, exp = expr.args
+        if exp == sp.S.Half:
+            return self.sqrt(self(base))
+        if exp == -sp.S.Half:
+            return 1 / self.sqrt(self(base))
+        if exp.is_Integer:
+            return self(base) ** (float(exp) if exp.is_negative else int(exp))
+        if exp.is_Rational:
+            return self(base) ** (int(exp.p) / int(exp.q))
+        raise _NotMirrored("Pow")
+
+
+def _evaluate_as_printed(program, defs, subs, temporaries, cells):
+    """:func:`evaluate`'s numbers by :class:`_PrintedValue`, without printing the code."""
+    env = {**defs, **subs}
+    value = _PrintedValue(env)
+    for sym, expr in temporaries:
+        env[sym] = value(expr)
+    out = {}
+    for (name, (rows, cols), _), entries in zip(program.matrices, cells):
+        M = [[0.0] * cols for _ in range(rows)]
+        for i, j, e in entries:
+            M[i][j] = float(value(e))
+        out[name] = tuple(tuple(row) for row in M)
+    return out
 
 
 def _rational(r: sp.Rational) -> str:
