@@ -77,3 +77,17 @@ def test_vehicle_matrices_are_the_textbook_route(n_modes):
     assert blocks["C"] == (G * C * T.inv()).applyfunc(sp.expand)
     for k, v in inputs.items():
         assert blocks[k] == (G * v).applyfunc(sp.expand)
+
+
+@pytest.mark.parametrize("n_modes", [1, 3])
+def test_damping_shown_from_the_stiffness_is_its_own_factorisation(n_modes):
+    """derivation.md shows C (and T M^-1 C T^-1, F_zdot) as K's factored entries with the
+    springs replaced by the dampers: the very expressions ``factor`` gives for C itself."""
+    from flexrail.derive import equations as E
+    vm = VehicleModel(n_modes)
+    pairs = [(vm.damping_matrix, vm.stiffness_matrix),
+             (vm.table_iii_blocks["C"], vm.table_iii_blocks["K"]),
+             (vm.input_matrices["zw_dot"], vm.input_matrices["zw"])]
+    for C, K in pairs:
+        C, K = E._with_lambda(C, vm.modes), E._with_lambda(K, vm.modes)
+        assert E._compact(C, K) == C.applyfunc(lambda e: sp.factor(e) if e != 0 else e)

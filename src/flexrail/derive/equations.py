@@ -18,7 +18,7 @@ import sympy as sp
 
 from flexrail.derive import beam, track
 from flexrail.derive.display import equation, latex, matrix, tex_name, wrap
-from flexrail.derive.symbols import L, t
+from flexrail.derive.symbols import EI, Cp, Cs, Kp, Ks, L, muI, t
 from flexrail.ir import Equation
 
 
@@ -147,7 +147,6 @@ def _projection(vm) -> Equation:
 
 
 def _connecting_forces(vm, values) -> Equation:
-    from flexrail.derive.symbols import Cs, Ks
     sec, _ = vm._elongations(vm.coordinates, vm.wheel_inputs[0])
     secd, _ = vm._elongations(vm.velocities, vm.wheel_inputs[1])
     rows = [equation(sp.Symbol(f"f_{j + 1}"), -Ks * sec[j] - Cs * secd[j]
@@ -180,8 +179,24 @@ def _factor(expr: sp.Expr) -> sp.Expr:
     return sp.factor(expr)
 
 
-def _compact(M: sp.MatrixBase) -> sp.MatrixBase:
-    return M.applyfunc(lambda e: _factor(e) if e != 0 else e)
+def _compact(M: sp.MatrixBase, twin: sp.MatrixBase | None = None) -> sp.MatrixBase:
+    """Each entry factored; with ``twin``, an entry equal to the twin's entry with the
+    springs and the beam's stiffness replaced by the dampers and its damping
+    (:data:`_DAMPERS`, exactly: the dissipation mirrors the potential energy) is shown as
+    the twin's factored entry with the same replacement, not factored again."""
+    if twin is None:
+        return M.applyfunc(lambda e: _factor(e) if e != 0 else e)
+
+    def entry(e, k):
+        if e == 0:
+            return e
+        if k.xreplace(_DAMPERS) == e:
+            return _factor(k).xreplace(_DAMPERS)
+        return _factor(e)
+    return sp.Matrix(M.rows, M.cols, lambda i, j: entry(M[i, j], twin[i, j]))
+
+
+_DAMPERS = {Ks: Cs, Kp: Cp, EI: muI}
 
 
 def _equations_of_motion(vm) -> Equation:
@@ -189,6 +204,7 @@ def _equations_of_motion(vm) -> Equation:
     ddq = [tex_name(c.name + "_ddot") for c in vm.coordinates]
     dq = [tex_name(c.name + "_dot") for c in vm.coordinates]
     F = vm.input_matrices
+    K = _with_lambda(vm.stiffness_matrix, vm.modes)
     rows = [
         r"M \ddot{q} + C \dot{q} + K q = F_{z} z_w + F_{\dot z} \dot{z}_w + F_u u,\quad "
         rf"q = {_vector(q)},\ \ddot q = {_vector(ddq)}",
@@ -197,10 +213,10 @@ def _equations_of_motion(vm) -> Equation:
         + r",\ u = " + _vector([tex_name(u.name) for u in vm.actuator_inputs])
         + rf",\ \dot q = {_vector(dq)}",
         matrix(_with_lambda(vm.mass_matrix, vm.modes), "M"),
-        matrix(_compact(_with_lambda(vm.damping_matrix, vm.modes)), "C"),
-        matrix(_compact(_with_lambda(vm.stiffness_matrix, vm.modes)), "K"),
+        matrix(_compact(_with_lambda(vm.damping_matrix, vm.modes), K), "C"),
+        matrix(_compact(K), "K"),
         matrix(_compact(F["zw"]), "F_{z}"),
-        matrix(_compact(F["zw_dot"]), r"F_{\dot z}"),
+        matrix(_compact(F["zw_dot"], F["zw"]), r"F_{\dot z}"),
         matrix(_compact(F["u"]), "F_u"),
     ]
     return Equation("10-15", "equations of motion (Lagrange) of body, bogies and bending "
@@ -223,8 +239,8 @@ def _state_space(vm) -> Equation:
     ]
     rows.append(r"\textrm{P puts } (r, \dot r) \textrm{ in the order of Table III: "
                 r"rigid positions, rigid velocities, then each } q_m, \dot q_m")
-    for name in ("K", "C"):
-        shown = _compact(_with_lambda(vm.table_iii_blocks[name], vm.modes))
+    K, C = (_with_lambda(vm.table_iii_blocks[name], vm.modes) for name in ("K", "C"))
+    for name, shown in (("K", _compact(K)), ("C", _compact(C, K))):
         rows.append(matrix(shown, rf"T M^{{-1}} {name} T^{{-1}}"))
     return Equation("16", "state equations in the variables of Table III (block form)",
                     tuple(rows))
