@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import re
 from fractions import Fraction
+from functools import lru_cache
 
 import sympy as sp
 
@@ -91,7 +92,22 @@ def exact(expr):
 
 
 def latex(expr) -> str:
-    """LaTeX of an expression with the paper's symbols and exact constants (one line)."""
+    """LaTeX of an expression with the paper's symbols and exact constants (one line).
+
+    A matrix's entries repeat (K and C are symmetric): each expression is printed once.
+    """
+    try:
+        return _latex_once(expr)
+    except TypeError:                  # unhashable (a mutable matrix): printed as it is
+        return _latex(expr)
+
+
+@lru_cache(maxsize=4096, typed=True)
+def _latex_once(expr) -> str:
+    return _latex(expr)
+
+
+def _latex(expr) -> str:
     expr = exact(expr)
     free = getattr(expr, "free_symbols", set())
     names = {sym: tex_name(sym.name) for sym in free if isinstance(sym, sp.Symbol)}
