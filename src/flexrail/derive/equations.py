@@ -91,13 +91,12 @@ def _modal_expansion() -> Equation:
 
 def _vanishes(expr: sp.Expr) -> bool:
     """True when ``expr`` is a fraction whose numerator expands to zero, its functions
-    (cosh λξ, cos λ, ...) taken as independent unknowns or, failing that, written in
-    exponentials: then it is zero for every λ and ξ.  (``simplify`` proves the same, ten
-    times slower.)"""
-    for form in (expr, expr.rewrite(sp.exp)):
-        if sp.expand(sp.fraction(sp.together(form))[0]) == 0:
-            return True
-    return False
+    (cosh λξ, cos λ, ...) taken as independent unknowns or, failing that, with the
+    hyperbolic functions or all of them written in exponentials: then it is zero for every
+    λ and ξ.  (``simplify`` proves the same, ten times slower.)"""
+    forms = (lambda: expr, lambda: expr.rewrite([sp.cosh, sp.sinh], sp.exp),
+             lambda: expr.rewrite(sp.exp))
+    return any(sp.expand(sp.fraction(sp.together(form()))[0]) == 0 for form in forms)
 
 
 def _beam(vm) -> Equation:
