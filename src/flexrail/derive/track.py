@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import math
+from fractions import Fraction
 
 import mpmath
 import sympy as sp
@@ -89,7 +90,7 @@ def shaping_filter() -> ShapingFilter:
 
 
 def _rational(q) -> sp.Rational:
-    """A QQ element as a SymPy Rational."""
+    """A fraction as a SymPy Rational."""
     return sp.Rational(int(q.numerator), int(q.denominator))
 
 
@@ -102,23 +103,47 @@ def pade_coefficients(n: int) -> tuple[tuple[sp.Rational, ...], tuple[sp.Rationa
     """
     if n < 1:
         raise ParameterError("pade_order", n, "must be an integer >= 1")
-    # exactly, over the rationals: SymPy's DomainMatrix over QQ, built from QQ elements
-    # (the same numbers as Matrix.LUsolve, without its expression arithmetic and without
-    # converting Matrix entries, which made orders 1-20 take a noticeable part of a second)
-    from sympy.polys.matrices import DomainMatrix
-    QQ = sp.QQ
-    e = [QQ((-1) ** k, math.factorial(k)) for k in range(2 * n + 1)]   # e^{-p}
+    # exactly, in integers: e^{-p}'s coefficients times (2n)! are integers, so the system
+    # is solved by fraction-free (Bareiss) elimination and one exact back substitution
+    # (the same numbers as DomainMatrix.lu_solve over QQ, a quarter of its time)
+    e = [Fraction((-1) ** k, math.factorial(k)) for k in range(2 * n + 1)]   # e^{-p}
+    scaled = [int(c * math.factorial(2 * n)) for c in e]
     # N has degree n, so the coefficients of p^(n+1) .. p^(2n) of D(p)e^{-p} vanish:
     # sum_i d_i e_(k-i) = 0 with d_0 = 1, n linear equations in d_1 .. d_n.
-    M = DomainMatrix([[e[n + 1 + r - (c + 1)] for c in range(n)] for r in range(n)], (n, n), QQ)
-    rhs = DomainMatrix([[-e[n + 1 + r]] for r in range(n)], (n, 1), QQ)
-    sol = M.lu_solve(rhs).to_list_flat()
-    d = [QQ(1)] + sol
+    M = [[scaled[n + 1 + r - (c + 1)] for c in range(n)] for r in range(n)]
+    rhs = [-scaled[n + 1 + r] for r in range(n)]
+    d = [Fraction(1)] + _solve_exactly(M, rhs)
     # ... and N is the truncation of D(p)e^{-p} to degree n.
-    num = tuple(_rational(sum((d[i] * e[k - i] for i in range(k + 1)), QQ(0)))
+    num = tuple(_rational(sum((d[i] * e[k - i] for i in range(k + 1)), Fraction(0)))
                 for k in range(n + 1))
     den = tuple(_rational(c) for c in d)
     return num, den
+
+
+def _solve_exactly(A: list[list[int]], b: list[int]) -> list[Fraction]:
+    """A x = b for an integer matrix A: Bareiss's fraction-free elimination (every division
+    exact), then back substitution in fractions."""
+    n = len(A)
+    M = [list(row) + [bi] for row, bi in zip(A, b)]
+    previous = 1
+    for k in range(n):
+        if M[k][k] == 0:
+            swap = next((i for i in range(k + 1, n) if M[i][k] != 0), None)
+            if swap is None:
+                raise DerivationError("the Padé equations are singular")
+            M[k], M[swap] = M[swap], M[k]
+        pivot, row_k = M[k][k], M[k]
+        for row in M[k + 1:]:
+            factor = row[k]
+            for j in range(k + 1, n + 1):
+                row[j] = (row[j] * pivot - factor * row_k[j]) // previous
+            row[k] = 0
+        previous = pivot
+    x = [Fraction(0)] * n
+    for i in range(n - 1, -1, -1):
+        rest = sum((M[i][j] * x[j] for j in range(i + 1, n)), Fraction(0))
+        x[i] = (M[i][n] - rest) / M[i][i]
+    return x
 
 
 def pade_transfer_function(n: int, tau: sp.Expr) -> sp.Expr:
