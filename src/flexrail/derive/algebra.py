@@ -58,7 +58,10 @@ def _sum_in_denominator(term: sp.Expr) -> bool:
 def _products(factors) -> list[sp.Expr]:
     """The terms of the expanded product of expanded factors: one Mul per choice of term
     (``sp.expand`` of those with a sum in the denominator, which it multiplies out)."""
-    out = [sp.Mul(*combo) for combo in product(*[sp.Add.make_args(f) for f in factors])]
+    terms = [sp.Add.make_args(f) for f in factors]
+    out = [sp.Mul(*combo) for combo in product(*terms)]
+    if not any(_sum_in_denominator(t) for ts in terms for t in ts):
+        return out      # a product of terms without a sum in a denominator has none either
     return [sp.expand(t) if _sum_in_denominator(t) else t for t in out]
 
 
