@@ -37,7 +37,7 @@ def expand(expr: sp.Expr) -> sp.Expr:
         return sp.Add(*_products(args))
     if expr.is_Pow:
         base, exp = expr.args
-        if base.is_Atom and exp.is_Integer:
+        if base.is_Atom and exp.is_Rational:
             return expr
         if base.is_Add and exp.is_Integer and 0 < exp <= 4:
             terms = sp.Add.make_args(expand(base))
