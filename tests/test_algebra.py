@@ -77,6 +77,14 @@ def test_vehicle_matrices_are_the_textbook_route(n_modes):
     assert blocks["C"] == (G * C * T.inv()).applyfunc(sp.expand)
     for k, v in inputs.items():
         assert blocks[k] == (G * v).applyfunc(sp.expand)
+    # (16) in Table III's order: the permutation applied as a matrix product
+    n = len(vm.coordinates)
+    P = sp.zeros(2 * n, 2 * n)
+    for row, col in enumerate(vm._state_order()):
+        P[row, col] = 1
+    A_pv = sp.Matrix(sp.BlockMatrix([[sp.zeros(n), sp.eye(n)], [-blocks["K"], -blocks["C"]]]))
+    assert vm.state_space["A"] == P * A_pv * P.T
+    assert vm.state_space["B3"] == P * sp.Matrix.vstack(sp.zeros(n, 2), blocks["u"])
 
 
 @pytest.mark.parametrize("n_modes", [1, 3])

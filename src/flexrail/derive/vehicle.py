@@ -257,16 +257,15 @@ class VehicleModel:
         A_pv[:n, n:] = sp.eye(n)
         A_pv[n:, :n] = -Kp_
         A_pv[n:, n:] = -Cp_
+        # P A_pv Pᵀ with the permutation P (row i of P picks (p, ṗ)[order[i]]): the
+        # entries of A_pv in that order, taken rather than multiplied by 0 and 1
         order = self._state_order()
-        P = sp.zeros(2 * n, 2 * n)
-        for row, col in enumerate(order):
-            P[row, col] = 1
-        A = P * A_pv * P.T
+        A = A_pv.extract(order, order)
 
         def lift(B: sp.Matrix) -> sp.Matrix:
             full = sp.zeros(2 * n, B.shape[1])
             full[n:, :] = B
-            return P * full
+            return full.extract(order, list(range(B.shape[1])))
 
         return {"A": A, "B1": lift(inputs["zw_dot"]), "B2": lift(inputs["zw"]),
                 "B3": lift(inputs["u"])}
