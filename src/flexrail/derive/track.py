@@ -33,13 +33,11 @@ omega = sp.Symbol("omega", positive=True)
 p = sp.Symbol("p")   # scaled Laplace variable p = s*tau
 
 
-@lru_cache(maxsize=None)
 def spatial_psd() -> sp.Expr:
     """S(Ω), one-sided, Ω in rad/m (DESIGN.md, "Track excitation")."""
     return Av * Omega_c**2 / ((Omega**2 + Omega_s**2) * (Omega**2 + Omega_c**2))
 
 
-@lru_cache(maxsize=None)
 def temporal_psd() -> sp.Expr:
     """S_t(ω) = S(ω/V)/V, one-sided, ω in rad/s."""
     return sp.cancel(spatial_psd().subs(Omega, omega / V) / V)
