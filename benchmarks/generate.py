@@ -8,6 +8,19 @@ load average are printed beside it.  Issue 15 asks for <= 5x `import sympy` at N
 (aim 3x).
 
     python benchmarks/generate.py [--pairs 5] [--modes 1,3,6]
+
+Measured (this machine: 2 shared cores, load average about 4, PYTHONDONTWRITEBYTECODE=1;
+median of 5 pairs, wall time; x cpu in brackets), before and after issue 15's work on
+generate's time (branch gentime2):
+
+    modes   before (025a8e4)     after
+      1      7.40x (7.55)     5.63x (5.57)
+      3     11.97x (11.87)    7.86x (7.63)
+      6     19.76x (20.19)   11.91x (12.06)
+
+Importing what generate needs, before any work (SymPy, NumPy, SciPy's linalg, Jinja2), is
+by itself about 2.1x ``import sympy``, and flexrail's own modules, compiled on every run
+without a bytecode cache, add about 0.3x.
 """
 
 from __future__ import annotations
