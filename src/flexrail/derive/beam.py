@@ -47,13 +47,19 @@ def boundary_condition_matrix() -> sp.Matrix:
 
     Free ends carry neither bending moment (EI Y'') nor shear force (EI Y''').
     """
+    return sp.Matrix(_boundary_condition_rows())
+
+
+@lru_cache(maxsize=None)
+def _boundary_condition_rows() -> tuple[tuple[sp.Expr, ...], ...]:
+    """The rows of :func:`boundary_condition_matrix`, derived once (it has three users)."""
     Y = general_solution()
     rows = []
     for point in (0, 1):
         for order in (2, 3):
             form = sp.expand(sp.diff(Y, xi, order).subs(xi, point) / lam**order)
-            rows.append([form.coeff(c) for c in _a])
-    return sp.Matrix(rows)
+            rows.append(tuple(form.coeff(c) for c in _a))
+    return tuple(rows)
 
 
 @lru_cache(maxsize=None)
@@ -194,8 +200,9 @@ def check_modes(modes: tuple[FreeFreeMode, ...], tol: float = 1e-20) -> dict[str
         funcs = []
         for mode in modes:
             expr = mode.shape(xi)
-            funcs.append((_memo(sp.lambdify(xi, expr, "mpmath")),
-                          _memo(sp.lambdify(xi, sp.diff(expr, xi, 2), "mpmath")),
+            # Y and Y'' in one function: cosh λξ, sinh λξ, cos λξ, sin λξ once per node
+            both = _memo(sp.lambdify(xi, (expr, sp.diff(expr, xi, 2)), "mpmath", cse=True))
+            funcs.append((lambda u, f=both: f(u)[0], lambda u, f=both: f(u)[1],
                           mpmath.mpf(str(mode.lam))))
         quad = mpmath.quad
         for i, (Y, Ydd, lm) in enumerate(funcs):
@@ -232,6 +239,7 @@ class ModalProjection:
     zeta: sp.Expr
 
 
+@lru_cache(maxsize=None)
 def modal_projection(mode: FreeFreeMode) -> ModalProjection:
     """Project (1) onto Y_m: multiply by Y_m, integrate over [0, L], use (Y'''' = β⁴Y).
 
