@@ -89,7 +89,7 @@ def build_model(params: Parameters) -> ModelIR:
     program = codegen.matrix_program((BANDWIDTH,), (), act_mats)
     act_sys = SystemIR(tuple(f"force_{u}" for u in ACTUATORS), {"Ba": ACTUATORS},
                        {"Ca": tuple(f"force_{u}" for u in ACTUATORS)},
-                       _numeric(act_mats, (), act_values) if act_values else {},
+                       codegen.evaluate(program, 0, act_values) if act_values else {},
                        {lang: codegen.print_program(program, lang) for lang in LANGUAGES},
                        (BANDWIDTH,))
     equations = derivation_equations(vm, tm, mats, values) + (actuator_equation(am),)
