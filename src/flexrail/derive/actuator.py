@@ -17,8 +17,8 @@ block that follows; it derives it from that equation:
   ODE's own transform;
 * the corner: |F(j 2π f_a)|² = 1/2, checked symbolically (so f_a is the −3 dB bandwidth and
   not, say, a time constant in disguise);
-* the unit-step response from the ODE (``dsolve``), 1 − e^{−ω_a t}, for derivation.md and
-  the tests' hand solution.
+* the unit-step response by variation of constants, 1 − e^{−ω_a t}, checked against the
+  ODE, for derivation.md and the tests' hand solution.
 
 The ideal actuator of the paper is the limit f_a → ∞ (F = 1): no states, u = u_c; the
 runtime composes the block only for a finite bandwidth.
@@ -61,31 +61,41 @@ def actuator_model(m: int) -> ActuatorModel:
     f = sp.Function("f")
     uc = sp.Function("u_c")
     ode = sp.Eq(f(t).diff(t) / wa + f(t), uc(t))
-    # state equation: solve the ODE for f'
-    fdot = sp.solve(ode, f(t).diff(t))[0]
-    a = sp.expand(fdot).coeff(f(t))
-    b = sp.expand(fdot).coeff(uc(t))
-    if sp.simplify(fdot - (a * f(t) + b * uc(t))) != 0:
+    # state equation: the ODE is linear in f', so f' = -(the rest) / (its coefficient)
+    residual = sp.expand(ode.lhs - ode.rhs)
+    D = f(t).diff(t)
+    c = residual.coeff(D)
+    fdot = sp.expand(-(residual - c * D) / c)
+    a, b = fdot.coeff(f(t)), fdot.coeff(uc(t))
+    if c == 0 or sp.expand(fdot - (a * f(t) + b * uc(t))) != 0:
         raise DerivationError("the actuator ODE is not linear in its force and command")
-    # the −3 dB corner of |F(jω)|² = 1/(1 + (ω/ω_a)²) fixes ω_a = 2π f_a: solve for it
-    w = sp.Symbol("omega", positive=True)
-    Fs = sp.simplify(b / (s - a))
-    gain2 = sp.simplify(Fs.subs(s, sp.I * w) * Fs.subs(s, -sp.I * w))
-    corner = sp.solve(sp.Eq(gain2, sp.Rational(1, 2)), w)
-    if corner != [wa]:
-        raise DerivationError(f"the actuator's -3 dB corner is {corner}, not omega_a")
-    rate = 2 * sp.pi * fa                      # ω_a at the corner frequency f_a (Hz)
-    # the Laplace transform of the ODE (zero initial force) gives the same F(s)
+    # F(s) of the block, and of the ODE's Laplace transform from rest (s F / ω_a + F = U)
+    Fs = sp.cancel(b / (s - a))
     F, U = sp.symbols("F U")
-    lap = sp.solve(sp.Eq(s * F / wa + F, U), F)[0] / U
-    if sp.simplify(lap - Fs) != 0:
+    lap = sp.expand(s * F / wa + F - U)
+    if sp.cancel(-lap.subs(F, 0) / lap.coeff(F) / U - Fs) != 0:
         raise DerivationError("the actuator's state space and its ODE disagree")
-    # unit step from rest
-    sol = sp.dsolve(ode.subs(uc(t), 1), f(t), ics={f(0): 0}).rhs
+    # the corner: |F(jω)|² falls through 1/2 at ω = ω_a (and falls everywhere), so
+    # ω_a = 2π f_a makes f_a the -3 dB bandwidth
+    w = sp.Symbol("omega", positive=True)
+    gain2 = sp.cancel(Fs.subs(s, sp.I * w) * Fs.subs(s, -sp.I * w))
+    if sp.cancel(gain2.subs(w, wa) - sp.Rational(1, 2)) != 0 \
+            or not sp.cancel(gain2.diff(w)).is_negative:
+        raise DerivationError(f"the actuator's -3 dB corner is not omega_a: |F|^2 = {gain2}")
+    rate = 2 * sp.pi * fa                      # ω_a at the corner frequency f_a (Hz)
+    # unit step from rest, by variation of constants: f(t) = ∫₀ᵗ e^{a(t-τ)} b dτ, whose
+    # antiderivative in τ is -e^{a(t-τ)} b / a (checked by differentiating it)
+    tau = sp.Symbol("tau", positive=True)
+    primitive = -sp.exp(a * (t - tau)) * b / a
+    if sp.expand(primitive.diff(tau) - sp.exp(a * (t - tau)) * b) != 0:
+        raise DerivationError("the actuator's variation-of-constants integral is wrong")
+    sol = sp.expand(primitive.subs(tau, t) - primitive.subs(tau, 0))
+    if sp.expand(sol.diff(t) - (a * sol + b)) != 0 or sol.subs(t, 0) != 0:
+        raise DerivationError("the actuator's step response does not solve its ODE")
     eye = sp.eye(m)
     sub = {wa: rate}
     return ActuatorModel((a * eye).subs(sub), (b * eye).subs(sub), eye,
-                         rate, sp.simplify(Fs.subs(sub)), sp.simplify(sol.subs(sub)),
+                         rate, sp.cancel(Fs.subs(sub)), sol.subs(sub),
                          ode.subs(sub))
 
 
