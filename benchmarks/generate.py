@@ -18,6 +18,9 @@ generate's time (branch gentime2):
       3     11.97x (11.87)    7.86x (7.63)
       6     19.76x (20.19)   11.91x (12.06)
 
+With the actuator block derived too (derive/actuator.py, about 0.1 s), at load 0.8:
+5.18x (spread 4.09-6.00 over 5 pairs; x cpu 5.44) at N = 1.
+
 Importing what generate needs, before any work (SymPy, NumPy, SciPy's linalg, Jinja2), is
 by itself about 2.1x ``import sympy``, and flexrail's own modules, compiled on every run
 without a bytecode cache, add about 0.3x.
