@@ -43,11 +43,15 @@ IDS = ("flexrail_vehicle", "flexrail_complete", "flexrail_lqg")
 @pytest.fixture(scope="session")
 def built(tmp_path_factory):
     """The three FMUs at the default parameters: files, archives on disk, context."""
+    return _build(default_parameters(), ("vehicle", "complete", "controller"),
+                  tmp_path_factory.mktemp("fmus"))
+
+
+def _build(params, what, folder):
+    """The FMUs ``what`` of ``params``, built and archived into ``folder``."""
     from flexrail.derive.model import build_model
-    params = default_parameters()
     ctx = build_model(params).to_context()
-    trees = trees_from_context(ctx, params, ("vehicle", "complete", "controller"), "both", DT)
-    folder = tmp_path_factory.mktemp("fmus")
+    trees = trees_from_context(ctx, params, what, "both", DT)
     paths = {}
     for ident, files in trees.items():
         so = build_binary(ident, files)
@@ -68,21 +72,11 @@ def built_paper(tmp_path_factory):
     """The complete system and the controller FMUs of the paper's LQG (ideal actuators,
     presets/paper_lqg.toml): the FMUs do not hold the model's actuators yet, so the
     closed loop of two FMUs is the loop whose forces are the commands."""
-    from flexrail.derive.model import build_model
     from flexrail.params import load_parameters, preset_path
     from flexrail.runtime.model import load_model, systems
     params = load_parameters(preset_path("paper_lqg"))
-    ctx = build_model(params).to_context()
-    trees = trees_from_context(ctx, params, ("complete", "controller"), "both", DT)
-    folder = tmp_path_factory.mktemp("fmus_paper")
-    paths = {}
-    for ident, files in trees.items():
-        so = build_binary(ident, files)
-        path = folder / f"{ident}.fmu"
-        path.write_bytes(fmu_emit.archive({**files, f"binaries/linux64/{ident}.so": so}))
-        paths[ident] = path
-    return {"ctx": ctx, "params": params, "trees": trees, "paths": paths,
-            "systems": systems(load_model(), params)}
+    out = _build(params, ("complete", "controller"), tmp_path_factory.mktemp("fmus_paper"))
+    return {**out, "systems": systems(load_model(), params)}
 
 
 def _md(path):
