@@ -10,6 +10,11 @@
 # %% [markdown]
 # # 04 — LQG active secondary suspension, judged on the exact-delay plant
 #
+# This notebook follows the paper's route: the LQG of Section IV for ideal actuators
+# (`presets/paper_lqg.toml`).  flexrail's shipped controller is the LQG/LTR with 20 Hz
+# actuators in its design model (README, "A controller that a vehicle can carry"): behind
+# real actuators the paper's LQG is unstable, which `flexrail run`'s robustness table shows.
+#
 # The runtime (numpy, scipy, python-control; no SymPy) loads the generated model and
 # designs the LQG of Section IV on a *design model*: the complete system (19) with the
 # wheel delays replaced by Padé approximants of order 12 (composed from the generated
@@ -32,7 +37,7 @@ import control
 import numpy as np
 
 from flexrail.emit import write
-from flexrail.params import default_parameters
+from flexrail.params import load_parameters, preset_path
 from flexrail.runtime.report.comparison import Settings, compare, pade_loop_rms
 from flexrail.runtime.control.design import balanced_truncation, continuous_controller, design_plant
 from flexrail.runtime.plant.exact import exact_rms, improvement
@@ -40,7 +45,7 @@ from flexrail.runtime.report.figures import render_figures
 from flexrail.runtime.control.lqg import closed_loop
 from flexrail.runtime.report.tables import format_tables
 
-params = default_parameters()
+params = load_parameters(preset_path("paper_lqg"))       # the paper's route, ideal actuators
 c = compare(params, settings=Settings(front_points=3))
 d = c.design
 plant, lqg = d.plant, d.lqg
