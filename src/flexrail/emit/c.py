@@ -25,6 +25,7 @@ from typing import Any, Mapping
 
 from flexrail.emit.templating import header, render_template
 from flexrail.errors import FlexrailError, OptionError
+from flexrail.params.schema import ACTUATOR_BANDWIDTH
 
 # (template, output relative to generated/, comment leader of the header line)
 # (``{prefix}`` is the C prefix)
@@ -252,10 +253,8 @@ def _actuator(ctx: Mapping, dims: Mapping[str, int], prefix: str) -> dict[str, A
             raise FlexrailError(f"actuator matrix {name} is {mats[name]['rows']}x"
                                 f"{mats[name]['cols']}, expected {r} x {c}")
     _check_program(code, "actuator", prefix)
-    spec_low, spec_high = 0.1, 1e5
-    for p in ctx["parameters"]:
-        if p["name"] == "actuator_bandwidth_hz":
-            spec_low, spec_high = float(p["low"]), float(p["high"])
+    # the schema's range (flexrail.params), the same rule flexrail applies to the parameter
+    spec_low, spec_high = float(ACTUATOR_BANDWIDTH.low), float(ACTUATOR_BANDWIDTH.high)
     bw = ctx.get("actuator_bandwidth_hz", "inf")
     return {
         "dims": na,
