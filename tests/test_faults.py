@@ -259,7 +259,9 @@ def test_a_signal_under_load_is_one_line_and_its_exit_status(tmp_path, name, sig
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         time.sleep(rng.uniform(0.2, 2.5))
         proc.send_signal(sig)
-        _, err = proc.communicate(timeout=120)
+        # (a sweep's workers finish the point they are on: with the LQG/LTR default a point
+        # costs ~3.5 s, ~4x that with the burners; 120 s was once exceeded in CI)
+        _, err = proc.communicate(timeout=300)
     finally:
         for b in burner:
             b.kill()
