@@ -15,6 +15,19 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))   # tests/reference.py
 
 
+def pytest_configure(config):
+    """The signal tests stand for a Ctrl-C on a terminal's foreground job, whose SIGINT and
+    SIGTERM are at their defaults.  A pytest started as a script's background job (``cmd
+    &`` without job control) inherits them ignored, and so would every flexrail it starts,
+    which then rightly keeps ignoring them (test_faults has the test): give the children
+    the defaults back, as a terminal would."""
+    import signal
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_IGN:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 @lru_cache(maxsize=None)
 def generated(modes: int = 1, pade_order: int = 2):
     """(module, model.json document) rendered by the generator for this structure."""

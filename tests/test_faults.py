@@ -238,6 +238,26 @@ def test_a_closed_pipe_ends_quietly(tmp_path):
     assert loads_or_refused_in_one_line(out) != "refused"
 
 
+def test_a_signal_its_parent_ignores_stays_ignored(tmp_path):
+    """``nohup flexrail ...`` or ``flexrail ... &`` in a script: SIGINT and SIGTERM are
+    ignored when flexrail starts, and flexrail keeps them ignored (as the interpreter and
+    shell tools do) instead of stopping; it ends normally and writes its files."""
+    def ignoring():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    proc = subprocess.Popen(flexrail("generate", "--out", "g"), cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=ignoring)
+    for instant in (0.05, 0.5, 1.0):           # before main and while it derives
+        time.sleep(instant)
+        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    assert out.startswith("wrote ")
+    assert loads_or_refused_in_one_line(tmp_path / "g") != "refused"
+
+
 STOP_COMMANDS = {
     "run": ("run", "--out", "res", "--json", "r.json", "--front", "0"),
     "generate": ("generate", "--out", "g"),
@@ -252,9 +272,6 @@ STOP_COMMANDS = {
 def test_a_signal_under_load_is_one_line_and_its_exit_status(tmp_path, name, sig, code, word):
     """SIGINT (130) or SIGTERM (143) at a random instant of each long command's life, with
     a competing process keeping both cores busy: one line, and each file old or new."""
-    if name == "sweep" and sig == signal.SIGINT:
-        pytest.skip("KNOWN BUG (closing note of this stop): SIGINT early in `sweep robustness` "
-                    "under load does not end it within 300 s since the LQG/LTR default; to fix")
     rng = random.Random(f"{SEED}-{name}-{int(sig)}")
     burner = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
     try:

@@ -15,8 +15,11 @@ def _stopped_early(signum, frame):
     raise SystemExit(code)
 
 
+# a signal that the parent ignores stays ignored (``nohup``, a job a script sent to the
+# background, as the interpreter itself and every shell tool do)
 for _sig in (signal.SIGINT, signal.SIGTERM):
-    signal.signal(_sig, _stopped_early)
+    if signal.getsignal(_sig) is not signal.SIG_IGN:
+        signal.signal(_sig, _stopped_early)
 
 from flexrail.cli import main  # noqa: E402
 

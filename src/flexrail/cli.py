@@ -468,7 +468,8 @@ _STOPS = {"SIGINT": (130, "interrupted"), "SIGTERM": (143, "terminated")}
 
 def _stop_handlers():
     """Handlers for SIGINT and SIGTERM that record the signal and raise :class:`_Stopped`
-    once (a second signal while stopping is ignored); returns the list the signals are
+    once (a second signal while stopping is ignored), unless the signal is ignored;
+    returns the list the signals are
     recorded in and a function that restores the previous handlers."""
     import signal
     import threading
@@ -481,7 +482,10 @@ def _stop_handlers():
             return
         received.append(signal.Signals(signum).name)
         raise _Stopped(received[0])
-    previous = {name: signal.signal(getattr(signal, name), handler) for name in _STOPS}
+    # an ignored signal stays ignored: the parent asked for that (``nohup``, a script's
+    # background job), and the interpreter does the same with SIGINT
+    previous = {name: signal.signal(getattr(signal, name), handler) for name in _STOPS
+                if signal.getsignal(getattr(signal, name)) is not signal.SIG_IGN}
 
     def restore():
         for name, old in previous.items():
