@@ -27,7 +27,14 @@ def setup():
 
 
 def test_closed_form_and_quadrature_agree_to_1e_6_passive_and_controlled():
-    params, model, sys, d = setup()
+    """Passive, and the paper's LQG with the ideal actuators it is designed for (28 states:
+    2 s of quadrature; the shipped LQG/LTR behind its 20 Hz actuators is cross-checked
+    the same way in test_robustness_report, where its 54 states cost 50 s)."""
+    from flexrail.params import preset_path
+    from flexrail.runtime.control.design import design_default
+    params = load_parameters(preset_path("paper_lqg"))
+    sys = systems(load_model(), params)
+    d = design_default(params, sys)
     veh, trk = sys.exact_vehicle(), sys.track
     for ctrl, noise in ((None, None), (d.continuous, d.sensor_noise)):
         a = exact_rms(veh, trk, ctrl, noise, method="lyapunov")

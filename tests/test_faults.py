@@ -266,18 +266,41 @@ STOP_COMMANDS = {
 }
 
 
+def wait_until_flexrail_catches_sigterm(proc, timeout: float = 120.0) -> None:
+    """Until the child's flexrail code has installed its handlers (``__main__``'s first
+    lines: SIGTERM caught, which the interpreter alone never does), read from
+    /proc/PID/status.  Before that the interpreter is still starting (under load, 0.3 s
+    and more), and a signal then is CPython's, not flexrail's: a Ctrl-C in ``site``'s
+    import is a "Fatal Python error"."""
+    bit = 1 << (int(signal.SIGTERM) - 1)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            with open(f"/proc/{proc.pid}/status") as f:
+                caught = next(int(line.split()[1], 16) for line in f
+                              if line.startswith("SigCgt:"))
+        except (OSError, StopIteration):       # not Linux: give the interpreter a second
+            time.sleep(1.0)
+            return
+        if caught & bit:
+            return
+        time.sleep(0.005)
+
+
 @pytest.mark.parametrize("name", sorted(STOP_COMMANDS))
 @pytest.mark.parametrize("sig,code,word", [(signal.SIGINT, 130, "interrupted"),
                                            (signal.SIGTERM, 143, "terminated")])
 def test_a_signal_under_load_is_one_line_and_its_exit_status(tmp_path, name, sig, code, word):
-    """SIGINT (130) or SIGTERM (143) at a random instant of each long command's life, with
-    a competing process keeping both cores busy: one line, and each file old or new."""
+    """SIGINT (130) or SIGTERM (143) at a random instant of each long command's life (from
+    the moment its code runs), with a competing process keeping both cores busy: one
+    line, and each file old or new."""
     rng = random.Random(f"{SEED}-{name}-{int(sig)}")
     burner = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
     try:
         proc = subprocess.Popen(flexrail(*STOP_COMMANDS[name]), cwd=tmp_path,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(rng.uniform(0.2, 2.5))
+        wait_until_flexrail_catches_sigterm(proc)
+        time.sleep(rng.uniform(0.0, 2.5))
         proc.send_signal(sig)
         # (a sweep's workers finish the point they are on: with the LQG/LTR default a point
         # costs ~3.5 s, ~4x that with the burners; 120 s was once exceeded in CI)

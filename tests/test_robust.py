@@ -16,7 +16,8 @@ from flexrail.runtime.control.margins import (bandwidth_range, destabilising_per
                                               disk_gain_phase, disk_margins, input_loop,
                                               perturbed_stable)
 from flexrail.runtime.control.robust import (DEFAULT_ROBUST_WEIGHTS, RobustWeights,
-                                             actuator_design_model, design_robust)
+                                             actuator_design_model, command_rolloff,
+                                             design_robust)
 from flexrail.runtime.model import load_model, systems
 from flexrail.runtime.plant.actuator import actuated_vehicle, with_actuator_lag
 from flexrail.runtime.plant.blocks import LinearController
@@ -118,7 +119,7 @@ def test_robust_design_is_stable_small_and_has_the_margins(case):
         assert ctrl.is_stable and ctrl.n_states <= 64
         dm = disk_margins(input_loop(v, ctrl, 20.0))
         # continuous 1.538 / 1.737, both at once 1.281 (sigma-bar 0.981);
-        # 1 ms 1.533 / 1.258, both at once 1.223
+        # 1 ms (80 Hz roll-off) 1.373 / 1.152, both at once 1.082
         assert dm.stable and dm.smallest_loop_at_a_time >= 1.0 and dm.simultaneous >= 0.8
         assert dm.unstructured <= dm.simultaneous
     assert design.continuous.n_states == 54
@@ -129,6 +130,47 @@ def test_robust_design_is_stable_small_and_has_the_margins(case):
         assert input_loop(v, design.continuous, bw).is_stable(), bw
     r = bandwidth_range(v, design.continuous)
     assert r.covers(10.0, math.inf)
+
+
+def test_the_1_ms_controller_is_stable_behind_any_actuator_from_10_hz_to_ideal(case):
+    """DESIGN (issue 17): stable for every first-order actuator from 10 Hz to ideal, the
+    1 ms controller too; without its roll-off it is not (it overdrives its 20 Hz
+    actuators, and a faster one closes that loop within a sample)."""
+    from dataclasses import replace
+    params, sys_, v, design = case
+    assert DEFAULT_ROBUST_WEIGHTS.discrete_rolloff_hz == params.lqg.discrete_rolloff_hz > 0
+    grid = [float(b) for b in np.geomspace(10.0, 1e5, 61)] + [math.inf]
+    bad = [bw for bw in grid if not input_loop(v, design.discrete, bw).is_stable()]
+    assert bad == []
+    bare = design_robust(params, sys_, replace(DEFAULT_ROBUST_WEIGHTS, discrete_rolloff_hz=0.0))
+    assert bare.discrete.n_states == design.discrete.n_states - 2
+    assert input_loop(v, bare.discrete, 20.0).is_stable()
+    assert not input_loop(v, bare.discrete, 200.0).is_stable()
+    assert not input_loop(v, bare.discrete, 2000.0).is_stable()
+
+
+def test_the_roll_off_is_the_controller_times_a_first_order_low_pass():
+    """Against scipy.signal.freqz of (1 - p) / (1 - p z^-1), p = exp(-2 pi f dt), times the
+    controller's own response, at frequencies up to Nyquist (a random stable controller)."""
+    import scipy.signal
+    rng = np.random.default_rng(17)
+    n, r, m, dt, hz = 5, 3, 2, 1e-3, 80.0
+    A = rng.normal(size=(n, n))
+    A *= 0.9 / np.max(np.abs(np.linalg.eigvals(A)))
+    c = LinearController(A, rng.normal(size=(n, r)), rng.normal(size=(m, n)),
+                         rng.normal(size=(m, r)), ("a", "b", "c"), ("u1", "u2"), dt, "random")
+    rc = command_rolloff(c, hz)
+    assert rc.n_states == n + m and rc.states[-2:] == ("rolloff_u1", "rolloff_u2")
+    p = math.exp(-2 * math.pi * hz * dt)
+    w = np.linspace(0.01, math.pi, 40)                       # rad per sample
+    _, F = scipy.signal.freqz([1.0 - p], [1.0, -p], worN=w)
+    for wk, Fk in zip(w, F):
+        z = np.exp(1j * wk)
+        np.testing.assert_allclose(_response(rc.A, rc.B, rc.C, rc.D, z),
+                                   Fk * _response(c.A, c.B, c.C, c.D, z), rtol=1e-10,
+                                   atol=1e-12)
+    with pytest.raises(Exception, match="discrete_rolloff_hz"):
+        command_rolloff(c, 0.0)
 
 
 @pytest.mark.parametrize("discrete", [False, True])

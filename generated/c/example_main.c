@@ -15,7 +15,7 @@
  *
  * The controlled vehicle runs on the same track (the same seed gives the same gamma
  * samples). Every FLEXRAIL_LQG_DT seconds (sample and hold; the controller of
- * flexrail_lqg.h, design hash c0573606ccf1abd9, dt = 0.001 s):
+ * flexrail_lqg.h, design hash 6b04573a1fde3507, dt = 0.001 s):
  *   1. y[k] = C1 x + D1 u + theta[k], with u the actuators' force now and theta white
  *      sensor noise of the intensities the design assumed (flexrail_lqg_sensor_noise;
  *      samples of variance V / FLEXRAIL_LQG_DT, from a second random stream);

@@ -57,7 +57,7 @@ def _apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> None:
                     section["R"] = r
             elif name in ("lqg.sensors", "lqg.design_pade_order", "lqg.controller_states",
                           "lqg.kalman_noise_scale", "lqg.ltr_q", "lqg.ltr_q_discrete_factor",
-                          "lqg.bending_noise"):
+                          "lqg.bending_noise", "lqg.discrete_rolloff_hz"):
                 section[parts[1]] = value
             else:
                 raise ParameterError(name, value, "unknown LQG setting; use lqg.Q.<output>, "
@@ -65,12 +65,12 @@ def _apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> None:
                                      "lqg.design_pade_order, lqg.controller_states, "
                                      "lqg.kalman_noise_scale, lqg.ltr_q, "
                                      "lqg.ltr_q_discrete_factor, lqg.bending_noise, "
-                                     "lqg.discrete_Q.<output>")
+                                     "lqg.discrete_Q.<output>, lqg.discrete_rolloff_hz")
         else:
             known = [s.name for s in VEHICLE_SCHEMA] + [
                 "speed_kmh", "actuator_bandwidth_hz", "spectrum", "Av", "Omega_c", "Omega_s",
                 "modes", "pade_order", "lqg.Q.<output>", "lqg.R1", "lqg.R2", "lqg.sensor_noise.<sensor>", "lqg.sensors",
                 "lqg.design_pade_order", "lqg.controller_states", "lqg.kalman_noise_scale",
                 "lqg.ltr_q", "lqg.ltr_q_discrete_factor", "lqg.bending_noise",
-                "lqg.discrete_Q.<output>"]
+                "lqg.discrete_Q.<output>", "lqg.discrete_rolloff_hz"]
             raise ParameterError(name, value, f"unknown parameter; known: {', '.join(known)}")

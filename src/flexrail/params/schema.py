@@ -164,6 +164,10 @@ class LQGSettings:
     # multipliers of Q for the 1 ms design only (output -> factor; absent: 1): the discrete
     # LQG/LTR's own trim, so that it stays within a point of the continuous one
     discrete_Q: Mapping[str, float] = field(default_factory=dict)
+    # a first-order digital roll-off on each command of the 1 ms controller (Hz; 0: none):
+    # without it a 1 ms LQG/LTR that overdrives its 20 Hz actuators is unstable with
+    # faster ones (flexrail.runtime.control.robust, DESIGN.md)
+    discrete_rolloff_hz: float = 0.0
 
 
 @dataclass(frozen=True)

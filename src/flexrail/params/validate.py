@@ -42,7 +42,7 @@ def _lqg(section: Mapping[str, Any]) -> LQGSettings:
     section = _table("lqg", section)
     known = {"sensors", "Q", "R", "sensor_noise", "design_pade_order", "controller_states",
              "kalman_noise_scale", "ltr_q", "ltr_q_discrete_factor", "bending_noise",
-             "discrete_Q"}
+             "discrete_Q", "discrete_rolloff_hz"}
     for key in section:
         if key not in known:
             raise ParameterError(f"lqg.{key}", section[key],
@@ -104,8 +104,10 @@ def _lqg(section: Mapping[str, Any]) -> LQGSettings:
             raise ParameterError(f"lqg.discrete_Q.{k}", v,
                                  f"unknown output; known: {', '.join(PERFORMANCE_OUTPUTS)}")
         dq[k] = _weight(f"lqg.discrete_Q.{k}", v, (1e-3, 1e3), "")
+    rolloff = _weight("lqg.discrete_rolloff_hz", section.get("discrete_rolloff_hz", 0.0),
+                      (0.0, 1e4), "Hz")
     return LQGSettings(tuple(sensors), q, r, noise, design_order, states, scale, ltr_q,
-                       ltr_factor, bending, dq)
+                       ltr_factor, bending, dq, rolloff)
 
 
 def _weight(name: str, v: Any, bounds: tuple[float, float], unit: str) -> float:

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.linalg
@@ -59,19 +60,45 @@ __all__ = ["CONTINUOUS_OMEGA", "InputLoop", "DiskMargins", "BandwidthRange", "in
 CONTINUOUS_OMEGA = 2.0 * math.pi * np.geomspace(1e-2, 2e3, 700)     # rad/s
 
 
+class _Response:
+    """:math:`C(pI - A)^{-1}B + D` as a function of the complex points: the pole-residue
+    form where the eigenvectors are well conditioned, else one LU solve per point.  The
+    eigen-decomposition is made once, so the many single-point evaluations of a margin's
+    refinement cost a product each (the same numbers as decomposing anew every time).
+
+    Not the Schur form for the second case: the controllers hold entries from 1e-3 to
+    1e11 (physical units, Padé-12 blocks), and a unitary similarity mixes them; measured
+    on the shipped LQG/LTR, its responses were off by 5e-3 where the pivoted LU solve of
+    pI - A is within 3e-13 of a 40-digit solve."""
+
+    def __init__(self, A, B, C, D) -> None:
+        self.A, self.B, self.C, self.D = A, B, C, D
+        self.modal = None
+        if A.shape[0]:
+            lam, V = np.linalg.eig(A)
+            if np.linalg.cond(V) < 1e8:
+                self.modal = (lam, C @ V, np.linalg.solve(V, B))
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """(N, p, m) at ``points``."""
+        A, B, C, D = self.A, self.B, self.C, self.D
+        n = A.shape[0]
+        if n == 0:
+            return np.broadcast_to(D, (points.size,) + D.shape).astype(complex)
+        if self.modal is not None:
+            lam, CV, VB = self.modal
+            H = np.einsum("pi,ni,im->npm", CV, 1.0 / (points[:, None] - lam[None, :]), VB)
+        else:       # stacked solves, 128 points at a time (each the LU solve of its own)
+            eye = np.eye(n)
+            chunks = np.array_split(points, max(1, -(-points.size // 128)))
+            H = np.concatenate([C @ np.linalg.solve(chunk[:, None, None] * eye - A, B)
+                                for chunk in chunks])
+        return H + D
+
+
 def _response(A, B, C, D, points: np.ndarray) -> np.ndarray:
-    """(N, p, m): :math:`C(pI - A)^{-1}B + D` at the complex ``points`` (pole-residue form
-    where the eigenvectors are well conditioned, else one solve per point)."""
-    n = A.shape[0]
-    if n == 0:
-        return np.broadcast_to(D, (points.size,) + D.shape).astype(complex)
-    lam, V = np.linalg.eig(A)
-    if np.linalg.cond(V) < 1e8:
-        H = np.einsum("pi,ni,im->npm", C @ V, 1.0 / (points[:, None] - lam[None, :]),
-                      np.linalg.solve(V, B))
-    else:
-        H = np.stack([C @ np.linalg.solve(p * np.eye(n) - A, B) for p in points])
-    return H + D
+    """(N, p, m): :math:`C(pI - A)^{-1}B + D` at the complex ``points``."""
+    return _Response(A, B, C, D)(points)
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,9 +140,16 @@ class InputLoop:
         """(N, m, m): :math:`L = -K(\\cdot)P(\\cdot)` at s = jω (discrete: z = e^{jωdt})."""
         omega = np.atleast_1d(np.asarray(omega, dtype=float))
         pts = np.exp(1j * omega * self.dt) if self.dt else 1j * omega
+        return -self._controller_response(pts) @ self._plant_response(pts)
+
+    @cached_property
+    def _plant_response(self) -> _Response:
+        return _Response(self.A, self.B, self.C, self.D)
+
+    @cached_property
+    def _controller_response(self) -> _Response:
         c = self.controller
-        return -_response(c.A, c.B, c.C, c.D, pts) @ _response(self.A, self.B, self.C,
-                                                               self.D, pts)
+        return _Response(c.A, c.B, c.C, c.D)
 
     def balanced_sensitivity(self, omega: np.ndarray) -> np.ndarray:
         """(N, m, m): :math:`M = (I + L)^{-1} - I/2`."""

@@ -24,6 +24,20 @@ recovery at the plant input (Doyle–Stein), continuous and at 1 ms.
    :func:`flexrail.runtime.control.design.discrete_lqg` does (ZOH, Van Loan cost and
    noise, V/dt), LTR at :math:`q\\cdot` ``ltr_q_discrete_factor``, with the *current*
    estimator :math:`\\hat x[k|k]` (:func:`discrete_lqg_current`).
+5. **Roll-off at 1 ms** (``discrete_rolloff_hz`` > 0, :func:`command_rolloff`): each
+   command passes a first-order digital low-pass,
+   :math:`u[k] = p\\,u[k-1] + (1 - p)\\,v[k]`, :math:`p = e^{-2\\pi f_r\\,dt}`, unit gain at
+   DC, two more states.  Why: the recovered loop tends to the regulator's, whose gain on
+   the actuator-force states, :math:`K_f`, speeds the 20 Hz actuators up (their closed
+   loop is :math:`\\omega_a(1 + K_f)`).  Behind a faster true actuator the force follows
+   a command within a sample, :math:`f[k+1] = (1-a)f[k] + a\\,u[k]`,
+   :math:`a = 1 - e^{-\\omega\\,dt}`, and with :math:`u = -K_f f` the loop at the Nyquist
+   frequency is unstable once :math:`a(1 + K_f) > 2`: the shipped design's
+   :math:`K_f \\approx 4.7` makes it unstable from about 70-90 Hz on (measured: 84 Hz),
+   though stable with ideal actuators (the sensors then see the force at once, DESIGN.md's
+   D convention).  The continuous controller has no sample delay and stays stable; the
+   roll-off takes the loop gain down near the Nyquist frequency, where that inner loop
+   closes, at the cost of a few degrees at the 14 Hz crossover.
 
 .. [1] J. C. Doyle, G. Stein, "Robustness with observers", IEEE Trans. Automatic Control
    24(4), 1979.
@@ -50,6 +64,7 @@ from flexrail.runtime.plant.system import Plant
 
 __all__ = ["RobustWeights", "DEFAULT_ROBUST_WEIGHTS", "RobustDesign", "actuator_design_model",
            "kalman_design_model", "robust_weight_matrices", "discrete_lqg_current", "weights_of",
+           "command_rolloff",
            "robust_on",
            "design_robust"]
 
@@ -73,13 +88,15 @@ class RobustWeights:
     design_pade_order: int = 12
     # (output, factor) pairs multiplying Q in the 1 ms design only (absent: 1)
     discrete_Q: tuple[tuple[str, float], ...] = ()
+    # the 1 ms controller's first-order roll-off on each command, Hz (0: none)
+    discrete_rolloff_hz: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("kalman_noise_scale", "actuator_bandwidth_hz"):
             x = float(getattr(self, name))
             if not (x > 0.0 and (np.isfinite(x) or name == "actuator_bandwidth_hz")):
                 raise ParameterError(f"robust.{name}", x, "a finite number > 0")
-        for name in ("ltr_q", "ltr_q_discrete_factor", "bending_noise"):
+        for name in ("ltr_q", "ltr_q_discrete_factor", "bending_noise", "discrete_rolloff_hz"):
             x = float(getattr(self, name))
             if not (np.isfinite(x) and x >= 0.0):
                 raise ParameterError(f"robust.{name}", x, "a finite number >= 0")
@@ -100,7 +117,8 @@ DEFAULT_ROBUST_WEIGHTS = RobustWeights(
        ("travel_rear", 6.772e4), ("az_front", 1.965e-3), ("az_rear", 1.965e-3)),
     R=(2.316e-9, 2.46e-10), kalman_noise_scale=3.703, ltr_q=1138.0,
     ltr_q_discrete_factor=1.0, bending_noise=9.436e-6, actuator_bandwidth_hz=20.0,
-    design_pade_order=12, discrete_Q=(("pitch_acc", 1.03), ("travel_front", 1.03)))
+    design_pade_order=12, discrete_Q=(("pitch_acc", 1.03), ("travel_front", 1.03)),
+    discrete_rolloff_hz=80.0)
 
 
 def actuator_design_model(plant: Plant, n_vehicle: int, bandwidth_hz: float) -> Plant:
@@ -228,6 +246,32 @@ def discrete_lqg_current(plant: Plant, Q, R, V, dt: float, name: str = "lqg_ltr_
                             tuple(f"xhat_{s}" for s in plant.states))
 
 
+def command_rolloff(c: LinearController, hz: float) -> LinearController:
+    """The discrete controller ``c`` (v = its commands) followed by a first-order digital
+    low-pass on each command, :math:`u[k] = p\\,u[k-1] + (1-p)\\,v[k]`,
+    :math:`p = e^{-2\\pi\\,hz\\,dt}`: states [x_c, u[k-1]],
+
+    .. math::
+
+        A = \\begin{bmatrix} A_c & 0 \\\\ (1-p)C_c & pI \\end{bmatrix},\\quad
+        B = \\begin{bmatrix} B_c \\\\ (1-p)D_c \\end{bmatrix},\\quad
+        C = [(1-p)C_c \\ \\ pI],\\quad D = (1-p)D_c.
+    """
+    hz = float(hz)
+    if not c.is_discrete:
+        raise DesignError("the command roll-off is the 1 ms controller's: this controller "
+                          "is continuous")
+    if not (np.isfinite(hz) and hz > 0.0):
+        raise ParameterError("lqg.discrete_rolloff_hz", hz, "a finite frequency > 0 Hz")
+    p = float(np.exp(-2.0 * np.pi * hz * c.dt))
+    n, m = c.A.shape[0], c.C.shape[0]
+    A = np.block([[c.A, np.zeros((n, m))], [(1.0 - p) * c.C, p * np.eye(m)]])
+    B = np.vstack([c.B, (1.0 - p) * c.D])
+    C = np.hstack([(1.0 - p) * c.C, p * np.eye(m)])
+    return LinearController(A, B, C, (1.0 - p) * c.D, c.sensors, c.actuators, c.dt, c.name,
+                            tuple(c.states) + tuple(f"rolloff_{u}" for u in c.actuators))
+
+
 @dataclass(frozen=True, eq=False)
 class RobustDesign:
     """One LQG/LTR design: the controllers, the actuator design model and the weights."""
@@ -250,7 +294,8 @@ def weights_of(params: Parameters) -> RobustWeights:
                          bending_noise=lqg.bending_noise,
                          actuator_bandwidth_hz=params.actuator_bandwidth_hz,
                          design_pade_order=lqg.design_pade_order,
-                         discrete_Q=tuple(sorted(lqg.discrete_Q.items())))
+                         discrete_Q=tuple(sorted(lqg.discrete_Q.items())),
+                         discrete_rolloff_hz=lqg.discrete_rolloff_hz)
 
 
 def design_robust(params: Parameters, sys: VehicleSystems,
@@ -285,5 +330,9 @@ def robust_on(plant: Plant, params: Parameters, weights: RobustWeights,
         trim = dict(w.discrete_Q)
         Qd = Q @ np.diag([float(trim.get(name, 1.0)) for name in plant.performance])
         disc = discrete_lqg_current(kd, Qd, R, V, dt, "lqg_ltr_discrete")
-        desc += f"; current-estimator LQG/LTR at dt = {dt:g} s ({disc.n_states} states)"
+        desc += "; current-estimator LQG/LTR at dt = {dt:g} s".format(dt=dt)
+        if w.discrete_rolloff_hz > 0.0:
+            disc = command_rolloff(disc, w.discrete_rolloff_hz)
+            desc += f" with a first-order roll-off at {w.discrete_rolloff_hz:g} Hz on each command"
+        desc += f" ({disc.n_states} states)"
     return RobustDesign(cont, disc, plant, lqg, w, desc)

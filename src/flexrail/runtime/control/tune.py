@@ -288,7 +288,8 @@ def parameter_file(weights: LQGSettings, actuator_bandwidth_hz: float = math.inf
               f"R = [{weights.R[0]:.6g}, {weights.R[1]:.6g}]",
               f"ltr_q = {weights.ltr_q:g}",
               f"ltr_q_discrete_factor = {weights.ltr_q_discrete_factor:g}",
-              f"bending_noise = {weights.bending_noise:g}"]
+              f"bending_noise = {weights.bending_noise:g}",
+              f"discrete_rolloff_hz = {weights.discrete_rolloff_hz:g}"]
     lines += ["", "[lqg.Q]"]
     lines += [f"{k} = {v:.6g}" for k, v in weights.Q.items()]
     if weights.discrete_Q:
