@@ -137,9 +137,10 @@ def main() -> None:
         u_p, u_c = [pv["u1"], pv["u2"]], [cv["u1"], cv["u2"]]
         g = [pv["gamma"]]
         for k in range(steps):
-            u = c.getReal(u_c)
-            p.setReal(u_p, u)
+            # behind the plant's actuators the sensors read no command: y[k] first, then
+            # u[k] = C xc[k] + D y[k] (the 1 ms LQG/LTR's feed-through) to the plant
             c.setReal(y_c, p.getReal(y_p))
+            p.setReal(u_p, c.getReal(u_c))
             p.setReal(g, [gamma[k]])
             p.doStep(k * dt, dt)
             c.doStep(k * dt, dt)

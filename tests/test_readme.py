@@ -277,3 +277,25 @@ def test_the_refusals_the_readme_promises_are_made(tmp_path):
         (tmp_path / "s.json").read_text())["design"]
     assert "`--strict-resume` refuses instead and writes nothing" in README
     assert "is refused in one line naming the parameter and the step" in README
+
+
+def test_the_fmu_actuator_limits_the_readme_quotes_are_what_export_fmu_does(tmp_path):
+    """"the schema's fastest actuator, 1e5 Hz, is refused so, naming actuator_bandwidth_hz
+    and the fastest one that exports with Co-Simulation (N Hz)", and the default export's
+    Co-Simulation range of the bandwidth parameter ("165 Hz for the default export")."""
+    import zipfile
+    m = re.search(r"exports with Co-Simulation \((\d+) Hz\)", README)
+    d = re.search(r"keeping its stated accuracy \((\d+) Hz for the default export", README)
+    assert m and d, "the README's FMU actuator promises moved: update this test with them"
+    refused = sh("flexrail export-fmu --what vehicle --sources-only --set "
+                 "actuator_bandwidth_hz=100000 --out f", tmp_path)
+    lines = [s for s in refused.stderr.splitlines() if not s.startswith("...")]
+    assert refused.returncode == 2 and len(lines) == 1, refused.stderr
+    assert "'actuator_bandwidth_hz' = 100000.0" in lines[0]
+    assert f"at most {m.group(1)} Hz" in lines[0] and not (tmp_path / "f").exists()
+    made = sh("flexrail export-fmu --what vehicle --sources-only --out g", tmp_path)
+    assert made.returncode == 0, made.stderr
+    with zipfile.ZipFile(tmp_path / "g" / "flexrail_vehicle.fmu") as zf:
+        md = zf.read("modelDescription.xml").decode()
+    assert re.search(r'name="actuator_bandwidth_hz"[^>]*>\s*<Real [^>]*max="'
+                     + re.escape(f"{float(d.group(1))!r}") + '"', md)

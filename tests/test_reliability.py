@@ -427,10 +427,13 @@ def test_the_co_simulation_sub_step_follows_the_fastest_mode():
 
 
 def test_a_stiff_fmu_at_it_5_co_simulates_as_the_exact_solution(tmp_path):
-    """The issue's case: It = 5, a 1 kN step on u1; Co-Simulation (its chosen sub-step)
-    against the exact zero-order hold of the same model."""
+    """The issue's case: It = 5, a 1 kN step on the command u1 (behind the preset's 20 Hz
+    actuators); Co-Simulation (its chosen sub-step) against the exact zero-order hold of
+    the same model, the actuators composed by hand (reference.actuated)."""
     fmpy = pytest.importorskip("fmpy")
     import control
+    from reference import actuated
+
     from flexrail.derive.model import build_model
     from flexrail.emit import fmu as fmu_emit
     from flexrail.fmu_export import build_binary, trees_from_context
@@ -449,12 +452,14 @@ def test_a_stiff_fmu_at_it_5_co_simulates_as_the_exact_solution(tmp_path):
     outs = ["az_center", "pitch_acc", "travel_front"]
     res = fmpy.simulate_fmu(str(path), fmi_type="CoSimulation", stop_time=t_end,
                             output_interval=dt, input=table, output=outs)
-    sysv = systems(load_model(), params).vehicle_statespace()
+    v = actuated(systems(load_model(), params).exact_vehicle(), params.actuator_bandwidth_hz)
+    B = np.hstack([v.B1, v.B2, v.B3])
+    sysv = control.StateSpace(v.A, B, v.C2, np.hstack([np.zeros((v.C2.shape[0], 8)), v.D]))
+    assert np.abs(np.linalg.eigvals(v.A)).max() > 1e4      # stiff: It = 5 alone
     U = np.zeros((10, len(t)))
     U[8] = 1e3
     ref = control.forced_response(control.sample_system(sysv, dt, "zoh"), t, U).outputs
-    index = [list(sysv.output_labels).index(o) for o in outs]
-    for k, o in zip(index, outs):
+    for k, o in enumerate(outs):
         assert np.all(np.isfinite(res[o]))
         err = np.abs(res[o] - ref[k][:len(res)]).max() / np.abs(ref[k]).max()
         assert err < 1e-5, (o, err)

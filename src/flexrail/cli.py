@@ -137,15 +137,15 @@ def cmd_export_fmu(args) -> int:
     kinds = {"me": "Model Exchange", "cs": "Co-Simulation",
              "both": "Model Exchange and Co-Simulation"}[args.kind]
     built = "sources only" if args.sources_only else "sources and binaries/linux64"
-    print(f"wrote {' '.join(str(p) for p in paths)} (FMI 2.0, {built}; plant FMUs: {kinds}"
-          f"{', controller sampled every %g s' % dt if 'controller' in what else ''})")
     import math
-    if not math.isinf(params.actuator_bandwidth_hz) and set(what) & {"vehicle", "complete"}:
-        # (issue 17: the actuator block is in the generated C but not yet in the FMUs)
-        print(f"note: the vehicle FMUs take the actuator forces; the model's "
-              f"{params.actuator_bandwidth_hz:g} Hz actuators (flexrail_actuator_derivatives"
-              f" in the generated C) are not inside them: put a first-order lag between the "
-              f"controller's commands and their force inputs")
+    plants = ""
+    if set(what) & {"vehicle", "complete"}:
+        bw = params.actuator_bandwidth_hz
+        plants = (f"; plant FMUs: {kinds}, " + (
+            "inputs the forces (ideal actuators)" if math.isinf(bw) else
+            f"inputs the force commands, through {bw:g} Hz first-order actuators"))
+    print(f"wrote {' '.join(str(p) for p in paths)} (FMI 2.0, {built}{plants}"
+          f"{'; controller sampled every %g s' % dt if 'controller' in what else ''})")
     return 0
 
 

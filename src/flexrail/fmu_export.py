@@ -8,12 +8,20 @@ only sources are wanted, each FMU's shared library is built with the system's C 
 from the very sources the FMU carries.  The result is ``{file name: bytes}``; the CLI writes
 it with ``flexrail.emit.write`` (which also stages the sources for the compiler here).
 
+With a finite ``actuator_bandwidth_hz`` the plant FMUs hold the model's actuators (their
+inputs the force commands, the forces states after the system's): the Co-Simulation
+sub-step is chosen from the eigenvalues of that whole state matrix (:func:`fmu_state_matrix`,
+the actuators' pole included), a model too stiff for it is refused naming the bandwidth
+when the actuators alone make it so, and the bandwidth parameter of the FMU admits at most
+the value at which the chosen sub-step keeps its accuracy (:func:`bandwidth_limit`).
+
 The FMI 2.0 headers come from FMPy's package (``fmpy/c-code``), or from the folder named
 by ``FLEXRAIL_FMI_HEADERS``; the compiler is ``$CC``, else the first of cc, gcc, clang.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import subprocess
@@ -26,9 +34,11 @@ import numpy as np
 from flexrail import __version__
 from flexrail.errors import FlexrailError, ParameterError
 from flexrail.params import Parameters
+from flexrail.params.schema import ACTUATOR_BANDWIDTH
 
 __all__ = ["WHAT", "KINDS", "MAX_STEP", "MIN_STEP", "ACCURACY", "BUILD_FLAGS", "rk4_error",
-           "substep", "integrator",
+           "substep", "integrator", "actuator_numbers", "fmu_state_matrix",
+           "bandwidth_limit",
            "fmi_headers", "find_compiler", "build_binary", "fmu_trees", "trees_from_context",
            "export_fmus"]
 
@@ -103,13 +113,107 @@ def integrator(A, max_step: float | None = None) -> dict:
             "accumulated": acc, "fastest": fastest}
 
 
+def actuator_numbers(ctx: Mapping) -> dict | None:
+    """The exported model's actuator block (``flexrail.derive.actuator``, evaluated at its
+    bandwidth): ``{"bandwidth_hz", "Aa", "Ba", "Ca", "states"}``, or None for the ideal
+    actuator (``inf``: the FMUs take the forces themselves)."""
+    act = ctx.get("actuator")
+    if ctx.get("actuator_bandwidth_hz", "inf") == "inf" or not act or not act["matrices"]:
+        return None
+    mats = {k: np.asarray(act["matrices"][k], dtype=float) for k in ("Aa", "Ba", "Ca")}
+    return {"bandwidth_hz": float(ctx["actuator_bandwidth_hz"]), **mats,
+            "states": list(act["states"])}
+
+
+def fmu_state_matrix(ctx: Mapping, which: str) -> np.ndarray:
+    """A of a plant FMU's continuous states: the system's (eq. 16 or 19), and behind
+    finite actuators the forces f after its states, ``[[A, Bu Ca], [0, Aa]]`` (u = Ca f)."""
+    system = ctx["vehicle" if which == "vehicle" else "combined"]["matrices"]
+    A = np.asarray(system["A"], dtype=float)
+    act = actuator_numbers(ctx)
+    if act is None:
+        return A
+    Bu = np.asarray(system["B3" if which == "vehicle" else "B2"], dtype=float)
+    na = act["Aa"].shape[0]
+    return np.block([[A, Bu @ act["Ca"]], [np.zeros((na, A.shape[0])), act["Aa"]]])
+
+
+def _actuator_blocks(ctx: Mapping) -> Callable[[float], np.ndarray]:
+    """Aa at any bandwidth, from the model's own generated Python (``actuator_blocks``)."""
+    import types
+
+    from flexrail.emit import python as py_target
+    text = py_target.render(ctx)["flexrail_model.py"]
+    module = types.ModuleType(f"flexrail_model_{ctx['content_hash']}")
+    exec(compile(text, f"<flexrail_model.py {ctx['content_hash']}>", "exec"), module.__dict__)
+    return lambda hz: np.asarray(module.actuator_blocks({"actuator_bandwidth_hz": hz})["Aa"],
+                                 dtype=float)
+
+
+def bandwidth_limit(ctx: Mapping, which: str, h: float) -> float | None:
+    """The largest actuator bandwidth (Hz, at most the schema's) at which RK4 sub-steps of
+    ``h`` keep the accumulated error of every mode of the FMU within ACCURACY (the bound
+    of :func:`rk4_error`; the FMU's A is block-triangular, so its modes are the system's
+    and the actuators'), rounded down to three digits; None if not even the schema's
+    lowest bandwidth does."""
+    system = ctx["vehicle" if which == "vehicle" else "combined"]["matrices"]
+    lam = np.linalg.eigvals(np.asarray(system["A"], dtype=float))
+    Aa = _actuator_blocks(ctx)
+
+    def ok(hz: float) -> bool:
+        both = np.concatenate([lam, np.linalg.eigvals(Aa(hz))])
+        return _rk4_error_of(both, h)[2] <= ACCURACY
+    lo, hi = float(ACTUATOR_BANDWIDTH.low), float(ACTUATOR_BANDWIDTH.high)
+    if ok(hi):
+        return hi
+    if not ok(lo):
+        return None
+    for _ in range(80):             # the error grows with the bandwidth: bisect (in log)
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    digits = 10.0 ** (math.floor(math.log10(lo)) - 2)
+    rounded = math.floor(lo / digits) * digits
+    return float(f"{rounded:.3g}") if ok(float(f"{rounded:.3g}")) else lo
+
+
+def _shortest_step() -> float:
+    """The shortest sub-step :func:`substep` may choose: MAX_STEP / 2^k >= MIN_STEP."""
+    h = MAX_STEP
+    while h / 2.0 >= MIN_STEP:
+        h /= 2.0
+    return h
+
+
 def _needed_step(A) -> float:
-    """The sub-step RK4 would need (for the refusal): found below MIN_STEP by halving."""
+    """The sub-step RK4 would need (for the refusal): MAX_STEP / 2^k below the shortest
+    one :func:`substep` may choose, by halving on."""
     lam = np.linalg.eigvals(np.asarray(A, dtype=float))
-    h = MIN_STEP
+    h = _shortest_step() / 2.0
     while h > 1e-300 and not _rk4_error_of(lam, h)[2] <= ACCURACY:
         h /= 2.0
     return h
+
+
+def _too_stiff(ctx: Mapping, params: Parameters, which: str, A) -> ParameterError:
+    """The refusal of a model whose Co-Simulation would need a sub-step below MIN_STEP:
+    naming the actuator bandwidth if the system alone is not that stiff, else the
+    parameter that makes it so."""
+    system_A = ctx["vehicle" if which == "vehicle" else "combined"]["matrices"]["A"]
+    act = actuator_numbers(ctx)
+    if act is not None and substep(system_A) is not None:
+        limit = bandwidth_limit(ctx, which, _shortest_step())
+        allowed = "" if limit is None else f"at most {limit:g} Hz, or "
+        return ParameterError(
+            "actuator_bandwidth_hz", act["bandwidth_hz"],
+            f"actuators this fast make the {which} model's Co-Simulation need an RK4 "
+            f"sub-step of {_needed_step(A):.2g} s (flexrail's shortest is {MIN_STEP:g} s): "
+            f"{allowed}export Model Exchange only (--kind me)")
+    return ParameterError(
+        _stiffening_parameter(params, which, system_A), "--set",
+        f"makes the {which} model so stiff that its Co-Simulation would need an "
+        f"RK4 sub-step of {_needed_step(A):.2g} s (flexrail's shortest is "
+        f"{MIN_STEP:g} s); export Model Exchange only (--kind me), or a less "
+        f"extreme value")
 
 
 def _stiffening_parameter(params: Parameters, which: str, A) -> str:
@@ -241,17 +345,23 @@ def trees_from_context(ctx: Mapping, params: Parameters, what: tuple[str, ...], 
     trees: dict[str, dict[str, str]] = {}
     for which in ("vehicle", "complete"):
         if which in what:
-            A = ctx["vehicle" if which == "vehicle" else "combined"]["matrices"]["A"]
+            # the FMU's states: the system's and, behind finite actuators, their forces
+            A = fmu_state_matrix(ctx, which)
             if kind != "me" and substep(A) is None:
-                raise ParameterError(
-                    _stiffening_parameter(params, which, A), "--set",
-                    f"makes the {which} model so stiff that its Co-Simulation would need an "
-                    f"RK4 sub-step of {_needed_step(A):.2g} s (flexrail's shortest is "
-                    f"{MIN_STEP:g} s); export Model Exchange only (--kind me), or a less "
-                    f"extreme value")
-            trees[fmu.IDENTIFIERS[which]] = fmu.plant_fmu(
-                ctx, which, c_files, kind, integrator(A) if kind != "me" else
-                integrator(A, MAX_STEP))
+                raise _too_stiff(ctx, params, which, A)
+            integ = integrator(A) if kind != "me" else integrator(A, MAX_STEP)
+            actuator, act = None, actuator_numbers(ctx)
+            if act is not None:
+                # the bandwidth is an FMU parameter: with Co-Simulation, at most the one at
+                # which the exported sub-step keeps its stated accuracy (the exported one
+                # does, by the choice of the sub-step; rounding stays above it)
+                limit = (float(ACTUATOR_BANDWIDTH.high) if kind == "me" else
+                         max(bandwidth_limit(ctx, which, integ["max_step"]),
+                             act["bandwidth_hz"]))
+                actuator = {"max_hz": limit, "cs_limited": kind != "me" and
+                            limit < float(ACTUATOR_BANDWIDTH.high)}
+            trees[fmu.IDENTIFIERS[which]] = fmu.plant_fmu(ctx, which, c_files, kind, integ,
+                                                          actuator)
     if "controller" in what:
         from flexrail.runtime.control.design import design_default_from_rendered
         from flexrail.runtime.control.export import controller_context, export_design

@@ -8,6 +8,13 @@ of variables and the callbacks, which call the generated C through its public he
 ``flexrail_model.h``) -- and a ``modelDescription.xml`` rendered from the same table of
 variables, so the C and the XML cannot disagree on a value reference.
 
+The plant FMUs hold the model's actuators (DESIGN.md, "Physical conventions"): with a
+finite ``actuator_bandwidth_hz`` their inputs ``u1``, ``u2`` are the force commands, the
+forces ``force_u1``, ``force_u2`` are continuous states after those of eq. (16) or (19),
+advanced by the generated ``flexrail_actuator_derivatives`` (u = Ca f from
+``flexrail_actuator_state_space``), and the bandwidth is a ``fixed`` parameter; with
+``inf`` (the paper's ideal actuator) the inputs are the forces, as in (16) and (19).
+
 Everything here is pure: :func:`plant_fmu` and :func:`controller_fmu` return
 ``{path inside the FMU: text}`` from JSON-safe contexts (the model's
 :meth:`flexrail.ir.ModelIR.to_context`, the generated C files, the controller's
@@ -35,6 +42,7 @@ from flexrail.emit.c import c_comment, c_string
 from flexrail.emit.templating import render_template
 from flexrail.errors import FlexrailError
 from flexrail.params import SIGNALS
+from flexrail.params.schema import ACTUATOR_BANDWIDTH
 
 __all__ = ["IDENTIFIERS", "LAYER_FILES", "plant_fmu", "controller_fmu", "archive",
            "unit_definition"]
@@ -49,11 +57,11 @@ _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 # Nominal magnitudes of the states (an integrator's absolute tolerance is relative
 # tolerance x nominal): track irregularities and suspension motions are millimetres, their
 # rates centimetres per second.
-_NOMINAL = {"m": "0.001", "m/s": "0.01"}
+_NOMINAL = {"m": "0.001", "m/s": "0.01", "N": "1000.0"}
 
 # SI base-unit exponents (kg, m, s, rad) of the unit words flexrail uses
 _BASE = {"kg": {"kg": 1}, "m": {"m": 1}, "s": {"s": 1}, "rad": {"rad": 1},
-         "N": {"kg": 1, "m": 1, "s": -2}}
+         "N": {"kg": 1, "m": 1, "s": -2}, "Hz": {"s": -1}}
 
 
 def unit_definition(unit: str) -> dict[str, int]:
@@ -78,13 +86,20 @@ def _float(v: Any, what: str) -> str:
 
 
 def _state_unit(name: str, group: str) -> str:
-    """Unit of a state of eq. (16) or (19) (DESIGN.md): displacements m, rates m/s."""
+    """Unit of a state of eq. (16) or (19) (DESIGN.md): displacements m, rates m/s; an
+    actuator's state is its force, N."""
+    if group == "actuator":
+        return "N"
     if group == "vehicle" or name in ("zw1", "zw1_dot"):
         return "m/s" if name.endswith("_dot") else "m"
     return ""       # states of a delay's all-pass sections: no physical unit of their own
 
 
 def _state_description(name: str, group: str) -> str:
+    if group == "actuator":
+        k = name.removeprefix("force_u")
+        return (f"force of actuator {k} (-f on the car body, +f on bogie {k}): the "
+                f"first-order lag of its command u{k} at actuator_bandwidth_hz")
     if group == "vehicle":
         return f"vehicle state {name} (Table III)"
     if name in ("zw1", "zw1_dot"):
@@ -152,7 +167,8 @@ def _header(version: str, content_hash: str, extra: str = "") -> str:
 
 
 def plant_fmu(ctx: Mapping, which: str, c_files: Mapping[str, str], kind: str,
-              integrator: Mapping[str, Any]) -> dict[str, str]:
+              integrator: Mapping[str, Any], actuator: Mapping[str, Any] | None = None
+              ) -> dict[str, str]:
     """The text files of ``flexrail_vehicle.fmu`` (``which="vehicle"``, eq. 16) or
     ``flexrail_complete.fmu`` (``"complete"``, eq. 19).
 
@@ -164,6 +180,14 @@ def plant_fmu(ctx: Mapping, which: str, c_files: Mapping[str, str], kind: str,
     kind : ``"me"``, ``"cs"`` or ``"both"``.
     integrator : ``{"max_step": float, "statement": str}``, the Co-Simulation sub-step and
         the sentence that states its error (computed by :mod:`flexrail.fmu_export`).
+    actuator : with a finite ``actuator_bandwidth_hz`` in ``ctx``, ``{"max_hz": float,
+        "cs_limited": bool}``: the largest bandwidth the FMU's parameter admits (with
+        Co-Simulation, the one at which the exported sub-step keeps its accuracy) and
+        whether that is below the schema's.  The FMU then holds the actuators (DESIGN.md):
+        its inputs ``u1``, ``u2`` are the force commands, the forces ``force_u1``,
+        ``force_u2`` are continuous states after the system's (u = Ca f, f' = Aa f + Ba u_c,
+        the generated ``flexrail_actuator_*`` C), and the bandwidth is a ``fixed``
+        parameter.  None (required for ``inf``): the forces are the inputs, as in (16), (19).
     """
     if which not in ("vehicle", "complete"):
         raise FlexrailError(f"FMU {which!r}: expected 'vehicle' or 'complete'")
@@ -194,6 +218,23 @@ def plant_fmu(ctx: Mapping, which: str, c_files: Mapping[str, str], kind: str,
     u_names = list(system["inputs"]["B3" if which == "vehicle" else "B2"])
     params = [p for p in ctx["parameters"]
               if which == "complete" or p["group"] == "vehicle"]
+    finite = ctx.get("actuator_bandwidth_hz", "inf") != "inf"
+    if finite != (actuator is not None):
+        raise FlexrailError(f"FMU {identifier}: the model's actuator is "
+                            f"{ctx.get('actuator_bandwidth_hz')!r} Hz but the exporter "
+                            f"{'gave no' if finite else 'gave an'} actuator limit")
+    act = ctx["actuator"] if finite else None
+    bandwidth = float(ctx["actuator_bandwidth_hz"]) if finite else math.inf
+    if act is not None:
+        if list(act["inputs"]["Ba"]) != u_names:
+            raise FlexrailError(f"FMU {identifier}: the actuators' commands "
+                                f"{act['inputs']['Ba']} are not the forces {u_names}")
+        for inp in inputs:
+            if inp["name"] in u_names:
+                k = u_names.index(inp["name"]) + 1
+                inp["description"] = (f"force command {k} to actuator {k}, whose force "
+                                      f"(the state force_{inp['name']}) follows it through a "
+                                      f"first-order lag at actuator_bandwidth_hz")
 
     variables: list[dict] = []
 
@@ -222,6 +263,13 @@ def plant_fmu(ctx: Mapping, which: str, c_files: Mapping[str, str], kind: str,
                                   name, "vehicle" if name in ctx["vehicle"]["states"]
                                   else "track"), start="0.0"))
         state_vars[-1]["nominal"] = _NOMINAL.get(state_vars[-1]["unit"], "0.001")
+    force_vars = []
+    for name in (act["states"] if act is not None else ()):
+        force_vars.append(add(name=name, kind="state", causality="local",
+                              variability="continuous", initial="exact", unit="N",
+                              description=_state_description(name, "actuator"),
+                              start="0.0", nominal=_NOMINAL["N"]))
+    state_vars += force_vars
     der_vars = []
     for sv in state_vars:
         unit = f"{sv['unit']}/s" if sv["unit"] and "/" not in sv["unit"] else (
@@ -242,25 +290,59 @@ def plant_fmu(ctx: Mapping, which: str, c_files: Mapping[str, str], kind: str,
             min=repr(math.nextafter(low, math.inf)),
             max=None if high is None else _float(high, f"range of {p['name']}"),
             start=_float(p["value"], f"value of {p['name']}")))
+    bw_var = None
+    if act is not None:
+        low, high = float(ACTUATOR_BANDWIDTH.low), float(actuator["max_hz"])
+        if not low <= bandwidth <= high:
+            raise FlexrailError(f"FMU {identifier}: actuator_bandwidth_hz = {bandwidth:g} "
+                                f"is outside the FMU's range [{low:g}, {high:g}] Hz")
+        why = (f"; at most {high:g} Hz since the Co-Simulation's RK4 sub-step, chosen at "
+               f"export for {bandwidth:g} Hz, keeps its stated accuracy up to there (export "
+               f"again at a faster bandwidth, or --kind me)" if actuator["cs_limited"]
+               else "")
+        bw_var = add(name="actuator_bandwidth_hz", kind="parameter", causality="parameter",
+                     variability="fixed", initial="exact", unit="Hz",
+                     field="actuator_bandwidth_hz",
+                     description=f"{ACTUATOR_BANDWIDTH.description.split(' (inf')[0]}: the "
+                                 f"-3 dB corner of each force's lag behind its command "
+                                 f"(SI; must be in [{low:g}, {high:g}]{why}; the ideal "
+                                 f"actuator, inf, is its own export)",
+                     min=_float(low, "lowest bandwidth"), max=_float(high, "highest bandwidth"),
+                     start=_float(bandwidth, "actuator_bandwidth_hz"))
 
     # ModelStructure: which states and inputs each output and derivative reads
     c2, dmat, amat = (_structure(code, "C2"), _structure(code, "D"), _structure(code, "A"))
     input_index = {inp["name"]: variables[k]["index"] for k, inp in enumerate(inputs)}
     u_index = [input_index[n] for n in u_names]
+    n_sys = len(states)
+    force_of = [[u_index[k]] for k in range(len(u_names))]  # what each force u_k reads
+    if act is not None:
+        ca, aa, ba = (_structure(act["code"]["c"], m) for m in ("Ca", "Aa", "Ba"))
+        force_of = [[force_vars[j]["index"] for (r, j) in ca if r == k]
+                    for k in range(len(u_names))]
     for i, ov in enumerate(out_vars):
         ov["deps"] = _dependencies([state_vars[j]["index"] for (r, j) in c2 if r == i] +
-                                   [u_index[j] for (r, j) in dmat if r == i])
+                                   [d for (r, k) in dmat if r == i for d in force_of[k]])
+    force_matrix = "B3" if which == "vehicle" else "B2"
     b_struct = {inp["matrix"]: _structure(code, inp["matrix"]) for inp in inputs}
-    for i, dv in enumerate(der_vars):
+    for i, dv in enumerate(der_vars[:n_sys]):
         deps = [state_vars[j]["index"] for (r, j) in amat if r == i]
         for inp in inputs:
             if (i, inp["col"]) in b_struct[inp["matrix"]]:
-                deps.append(input_index[inp["name"]])
+                deps += (force_of[inp["col"]] if inp["matrix"] == force_matrix
+                         else [input_index[inp["name"]]])
         dv["deps"] = _dependencies(deps)
-    # at initialisation they also read the parameters the system's matrices use
+    for i, dv in enumerate(der_vars[n_sys:]):
+        dv["deps"] = _dependencies([force_vars[j]["index"] for (r, j) in aa if r == i] +
+                                   [u_index[j] for (r, j) in ba if r == i])
+    # at initialisation they also read the parameters the system's matrices use (and
+    # the bandwidth, whatever reads the actuators)
     used = [pv["index"] for pv in param_vars if pv["name"] in set(system["parameters"])]
+    actuated = {v["index"] for v in force_vars} | set(u_index)
     for v in out_vars + der_vars:
-        v["init_deps"] = _dependencies([int(d) for d in v["deps"].split()] + used)
+        deps = [int(d) for d in v["deps"].split()]
+        extra = [bw_var["index"]] if bw_var is not None and actuated & set(deps) else []
+        v["init_deps"] = _dependencies(deps + used + extra)
     _variables_xml(variables)
 
     # the bad-parameter message: each status code of flexrail_params_check -> its field
@@ -270,6 +352,8 @@ def plant_fmu(ctx: Mapping, which: str, c_files: Mapping[str, str], kind: str,
     for macro, name in (("FLEXRAIL_E_LB_GEOMETRY", "Lb"), ("FLEXRAIL_E_LW_GEOMETRY", "Lw")):
         if name in param_vr:
             codes.append({"macro": macro, "vr": param_vr[name]})
+    if bw_var is not None:
+        codes.append({"macro": "FLEXRAIL_E_ACTUATOR_BANDWIDTH_HZ", "vr": bw_var["vr"]})
     header = _header(ctx["version"], ctx["content_hash"])
     first = {"zw": input_index.get("zw1"), "zw_dot": input_index.get("zw1_dot"),
              "u": u_index[0], "gamma": input_index.get("gamma")}
@@ -279,12 +363,20 @@ def plant_fmu(ctx: Mapping, which: str, c_files: Mapping[str, str], kind: str,
         f"the flexible-bodied railway vehicle (Khadanga and Lee), {ctx['n_modes']} bending "
         f"mode(s)" + (f", Pade order {ctx['pade_order']} for the wheel delays"
                       if which == "complete" else "")
-        + f", preset {ctx['preset']!s}. Co-Simulation: {integrator['statement']}")
+        + f", preset {ctx['preset']!s}. " + (
+            f"Actuators: a first-order lag per force at actuator_bandwidth_hz = "
+            f"{bandwidth:g} Hz (the -3 dB corner; a parameter of this FMU) between each "
+            f"force command {', '.join(u_names)} (the inputs) and its force "
+            f"{', '.join(v['name'] for v in force_vars)} (continuous states, N). "
+            if act is not None else
+            f"Actuators: ideal (the paper's, actuator_bandwidth_hz = inf): the inputs "
+            f"{', '.join(u_names)} are the forces themselves. ")
+        + f"Co-Simulation: {integrator['statement']}")
     context = {
         "header": header, "identifier": identifier, "which": which,
         "version": ctx["version"], "content_hash": ctx["content_hash"],
         "variables": variables, "n_reals": len(variables),
-        "n_states": len(states), "state_vr": state_vars[0]["vr"],
+        "n_states": len(state_vars), "state_vr": state_vars[0]["vr"],
         "derivative_vr": der_vars[0]["vr"], "output_vr": out_vars[0]["vr"],
         "n_outputs": len(out_vars), "first": first,
         "has_me": kind in ("me", "both"), "has_cs": kind in ("cs", "both"),
@@ -302,6 +394,14 @@ def plant_fmu(ctx: Mapping, which: str, c_files: Mapping[str, str], kind: str,
         "model_description": quoteattr(model_description),
         "sources": sorted(["fmu_model.c", "flexrail_model.c", "fmi2_layer.c"]),
         "default_step": "0.001", "stop_time": "10.0",
+        "actuator": None if bw_var is None else {
+            "vr": bw_var["vr"], "max_hz": bw_var["max"], "cs_limited": actuator["cs_limited"],
+            "n_system": "FLEXRAIL_NX" if which == "vehicle" else "FLEXRAIL_NXC",
+            "statement": [c_comment(line) for line in _wrap(
+                f"actuator_bandwidth_hz is at most {float(actuator['max_hz']):g} Hz in this FMU"
+                + (": above that the Co-Simulation's sub-step of "
+                   f"{float(integrator['max_step']):g} s is beyond its stated accuracy."
+                   if actuator["cs_limited"] else " (the schema's range)."), 84)]},
     }
     missing = {"flexrail_model.h", "flexrail_model.c"} - set(c_files)
     if missing:
@@ -382,7 +482,7 @@ def controller_fmu(cctx: Mapping) -> dict[str, str]:
         "units": _units(variables), "outputs_xml": out_vars, "derivatives_xml": [],
         "initial_unknowns": out_vars, "model_description": quoteattr(description),
         "sources": ["fmi2_layer.c", "fmu_model.c"],
-        "default_step": dt, "stop_time": "10.0",
+        "default_step": dt, "stop_time": "10.0", "actuator": None,
     }
     return _finish(identifier, {"fmu_config.h.j2": "sources/fmu_config.h",
                                 "fmu_lqg.c.j2": "sources/fmu_model.c",
