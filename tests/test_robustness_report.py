@@ -76,6 +76,29 @@ def test_rows_say_what_python_control_says_of_each_loop(case):
     assert by["ltr"].margins.loop_at_a_time[0] == pytest.approx(float(np.min(alpha)), rel=2e-3)
 
 
+def test_the_skyhook_row_is_its_loop_behind_the_actuators_as_python_control_sees_it(case):
+    """The skyhook reads its own sensors (az_center among them): its row is judged on that
+    vehicle, and its u1 margin (u2 closed) is python-control's disk margin of that loop."""
+    from flexrail.runtime.control.skyhook import (skyhook_controller, skyhook_noise,
+                                                  skyhook_vehicle)
+    p, s, design, robust = case
+    sky = skyhook_controller(s)
+    sv = skyhook_vehicle(s, sky.sensors)
+    [row] = robustness_rows(s, 20.0, {}, design.sensor_noise,
+                            {"skyhook": (sky, sv, skyhook_noise(p, sky.sensors))})
+    assert row.label == "skyhook" and row.margins.stable and row.controller_stable
+    assert row.improvement["az_center"] > 30.0 and row.bandwidth.covers(10.0, math.inf)
+    wa = 2 * math.pi * 20.0
+    plant = control.ss(sv.A, sv.B3, sv.C1, sv.D1) * control.ss(
+        -wa * np.eye(2), wa * np.eye(2), np.eye(2), np.zeros((2, 2)))
+    L = -control.ss(sky.A, sky.B, sky.C, sky.D) * plant
+    inner = control.feedback(L, control.ss(np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((2, 0)),
+                                           np.diag([0.0, 1.0])), sign=-1)
+    omega = 2 * np.pi * np.geomspace(0.01, 500, 4000)
+    alpha, _, _ = control.disk_margins(inner[0, 0], omega, skew=0.0)
+    assert row.margins.loop_at_a_time[0] == pytest.approx(float(np.min(alpha)), rel=2e-3)
+
+
 def test_run_prints_the_table_and_writes_it_to_its_json(tmp_path, capsys):
     out = tmp_path / "r.json"
     assert main(["run", "--no-figures", "--front", "0", "--out", str(tmp_path / "res"),
@@ -89,6 +112,7 @@ def test_run_prints_the_table_and_writes_it_to_its_json(tmp_path, capsys):
     assert ltr["disk_margins"]["disk_margin.simultaneous"] >= 0.8
     assert doc["controllers"]["LQG/LTR 1 ms"]["meets_targets"] is True
     assert doc["controllers"]["paper's LQG"]["improvement_percent"] is None
+    assert doc["controllers"]["skyhook"]["disk_margins"]["disk_margin.u1"] > 0
 
 
 def test_the_closed_form_agrees_with_quadrature_on_the_ltr_loop_behind_its_actuators(case):

@@ -3,7 +3,7 @@
 The block is the generated one (``actuator_blocks`` of the model module, derived in
 :mod:`flexrail.derive.actuator` from the actuator's ODE): each force follows its command
 through :math:`\\dot f = A_a f + B_a u_c`, :math:`u = C_a f`, a first-order lag
-:math:`F(s) = \omega_a/(s + \omega_a)` at :math:`\omega_a = 2\pi f_a` (DESIGN.md,
+:math:`F(s) = \\omega_a/(s + \\omega_a)` at :math:`\\omega_a = 2\\pi f_a` (DESIGN.md,
 "Physical conventions"; ``inf`` is the paper's ideal actuator, F = 1, no block).  This
 module restates none of it: it evaluates the generated block at a bandwidth and composes
 it, exactly, in two ways:

@@ -165,8 +165,13 @@ def _robustness(params, sys, design, sky, V) -> list:
             controllers[f"{short} 1 ms"] = alt.discrete
     except FlexrailError:          # another structure (more modes, other sensors)
         pass
-    # (the skyhook reads other sensors, az_center among them: not in this table yet)
-    return robustness_rows(sys, judged_bandwidth(params), controllers, V)
+    others = {}
+    if sky is not None:           # the skyhook reads other sensors, az_center among them
+        from flexrail.runtime.control.skyhook import skyhook_noise, skyhook_vehicle
+        sensors = sky.controller.sensors
+        others["skyhook"] = (sky.controller, skyhook_vehicle(sys, sensors),
+                             skyhook_noise(params, sensors))
+    return robustness_rows(sys, judged_bandwidth(params), controllers, V, others)
 
 
 def compare(params: Parameters, model: GeneratedModel | None = None,

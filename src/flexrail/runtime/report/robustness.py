@@ -65,13 +65,18 @@ class RobustnessRow:
 
 
 def robustness_rows(sys, bandwidth_hz: float, controllers: dict[str, LinearController],
-                    sensor_noise) -> list[RobustnessRow]:
-    """A :class:`RobustnessRow` for each of ``controllers`` (label -> controller)."""
+                    sensor_noise, others: dict[str, tuple] | None = None
+                    ) -> list[RobustnessRow]:
+    """A :class:`RobustnessRow` for each of ``controllers`` (label -> controller, on the
+    vehicle measured by ``sys``'s sensors), then for each of ``others`` (label ->
+    (controller, the vehicle measured by its sensors, their noise): the skyhook)."""
     veh, trk = sys.exact_vehicle(), sys.track
     passive = judged_rms(veh, trk, None, None, None).rms
     around = bandwidth_hz if math.isfinite(bandwidth_hz) else 20.0
+    cases = [(label, ctrl, veh, sensor_noise) for label, ctrl in controllers.items()]
+    cases += [(label, ctrl, v, noise) for label, (ctrl, v, noise) in (others or {}).items()]
     rows = []
-    for label, ctrl in controllers.items():
+    for label, ctrl, veh, sensor_noise in cases:
         try:
             active = judged_rms(veh, trk, ctrl, sensor_noise, bandwidth_hz).rms
         except FlexrailError:                 # an unstable loop has no stationary RMS
