@@ -85,3 +85,18 @@ def same_generated_file(rel: str, old: str | bytes, new: str | bytes) -> bool:
         return False
     as_text = (lambda t: t.decode("utf-8") if isinstance(t, bytes) else t)
     return table_distance(as_text(old), as_text(new)) <= CONTROLLER_TOL
+
+
+SMALL_SPEEDS, SMALL_PAYLOADS = (280.0, 320.0), (0.0, 1.0)
+
+
+@pytest.fixture(scope="session")
+def small_family():
+    """(parameters, model, family): the scheduled family on 280, 320 km/h x empty, full
+    (the rule's weights, no tune; continuous and at 1 ms), designed once per session."""
+    from flexrail.params import load_parameters, preset_path
+    from flexrail.runtime.control.schedule import design_family
+    from flexrail.runtime.model import load_model
+    base = load_parameters(preset_path("ltr_20hz"))
+    return base, load_model(), design_family(base, None, SMALL_SPEEDS, SMALL_PAYLOADS,
+                                             evaluations=0, dt=1e-3)

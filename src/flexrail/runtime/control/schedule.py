@@ -36,6 +36,10 @@ a grid, blended in the observer-based form.
    is exactly 1 and the controller is the local design.  The Padé blocks' A₀/τ and B₀/τ
    are linear in the speed, so the blend of their model is exact; the filter's entries
    (∝ V²) and the mass terms (∝ 1/M) are approximated.
+4. **At a sample time** (``dt``, default 1 ms): each node also holds its current-estimator
+   design at dt in the same coordinates, blended by :data:`DISCRETE_RULE`
+   (:mod:`flexrail.runtime.control.schedule_discrete`): :meth:`ControllerFamily.
+   discrete_controller`.
 
 :class:`ControllerFamily` holds what a ``flexrail-controller/2`` document or a C table
 needs: the grid axes, the rule, the names, and per node the arrays and the design knobs
@@ -54,11 +58,14 @@ import scipy.optimize
 
 from flexrail.errors import FlexrailError, ParameterError
 from flexrail.params import Parameters
-from flexrail.runtime.control.design_model import design_plant
+from flexrail.runtime.control.design_model import DEFAULT_DT, design_plant
 from flexrail.runtime.control.envelope import MUST, operating_point
 from flexrail.runtime.control.margins import disk_margins, input_loop
 from flexrail.runtime.control.robust import (DEFAULT_ROBUST_WEIGHTS, RobustWeights,
                                              actuator_design_model, robust_on, weights_of)
+from flexrail.runtime.control.schedule_discrete import (DISCRETE_KEYS, DISCRETE_RULE,
+                                                        DiscreteNode, current_estimator,
+                                                        discrete_node)
 from flexrail.runtime.control.tune import margins_of
 from flexrail.runtime.model import GeneratedModel, load_model, systems
 from flexrail.runtime.plant.actuator import with_actuator_lag
@@ -66,7 +73,7 @@ from flexrail.runtime.plant.blocks import LinearController
 from flexrail.runtime.plant.exact import exact_rms
 from flexrail.runtime.plant.system import Plant
 
-__all__ = ["RULE", "COORDINATES", "SPEED_RANGE_KMH", "DEFAULT_SPEEDS_KMH", "DEFAULT_PAYLOADS",
+__all__ = ["RULE", "DISCRETE_RULE", "COORDINATES", "SPEED_RANGE_KMH", "DEFAULT_SPEEDS_KMH", "DEFAULT_PAYLOADS",
            "ADJUSTED", "DEFAULT_KNOBS", "delay_state_scale", "WeightRule", "NodeDesign",
            "ControllerFamily", "reference_rule", "design_node", "tune_node", "design_family"]
 
@@ -123,7 +130,8 @@ class WeightRule:
 class NodeDesign:
     """One local design in the schedule's coordinates (x = T x_s): the design model's
     A, B_u, C₁ and the gains K, L; its weights, the multipliers its tune chose, the passive
-    RMS at the node and the wheel delays."""
+    RMS at the node and the wheel delays; ``discrete``: its design at a sample time, or
+    None."""
 
     speed_kmh: float
     payload: float
@@ -137,6 +145,7 @@ class NodeDesign:
     scale: np.ndarray
     delays: tuple[float, ...]
     passive: tuple[tuple[str, float], ...]
+    discrete: DiscreteNode | None = None
 
 
 def _observer(A, Bu, C1, K, L, sensors, actuators, states, name) -> LinearController:
@@ -160,6 +169,8 @@ class ControllerFamily:
     weight_rule: str
     rule: str = RULE
     coordinates: str = COORDINATES
+    dt: float | None = None                   # the nodes' sample time (None: continuous)
+    discrete_rule: str = DISCRETE_RULE
 
     def __post_init__(self) -> None:
         for name in ("speeds_kmh", "payloads"):
@@ -169,6 +180,9 @@ class ControllerFamily:
             object.__setattr__(self, name, axis)
         if len(self.nodes) != len(self.speeds_kmh) * len(self.payloads):
             raise ParameterError("nodes", len(self.nodes), "one per grid point")
+        if self.dt is not None and any(n.discrete is None or n.discrete.dt != self.dt
+                                       for n in self.nodes):
+            raise ParameterError("dt", self.dt, "every node designed at the family's dt")
 
     def node(self, i: int, j: int) -> NodeDesign:
         return self.nodes[i * len(self.payloads) + j]
@@ -197,6 +211,23 @@ class ControllerFamily:
                          f"scheduled LQG/LTR at {float(speed_kmh):g} km/h, "
                          f"payload {float(payload):g}")
 
+    def discrete_matrices(self, speed_kmh: float, payload: float) -> dict[str, np.ndarray]:
+        """The blended Φ, Γ_u, C₁, K, M at the point (schedule coordinates, at ``dt``)."""
+        if self.dt is None:
+            raise ParameterError("dt", None, "a family designed at a sample time")
+        c = self.corners(speed_kmh, payload)
+        return {k: sum(w * getattr(self.nodes[n].discrete, k) for n, w in c)
+                for k in DISCRETE_KEYS}
+
+    def discrete_controller(self, speed_kmh: float, payload: float) -> LinearController:
+        """The scheduled controller at ``dt`` frozen at the point: the current estimator of
+        the blend (:mod:`flexrail.runtime.control.schedule_discrete`)."""
+        return current_estimator(self.discrete_matrices(speed_kmh, payload), self.dt,
+                                 self.sensors, self.actuators,
+                                 tuple(f"xs_{s}" for s in self.states),
+                                 f"scheduled LQG/LTR at dt = {self.dt:g} s, "
+                                 f"{float(speed_kmh):g} km/h, payload {float(payload):g}")
+
     def arrays(self) -> dict[str, object]:
         """Everything a controller document or a C table is written from: the axes, the
         rule, the names, and per node (shape (speeds, payloads, …)) the arrays and knobs."""
@@ -216,6 +247,12 @@ class ControllerFamily:
             "Q_outputs": tuple(k for k, _ in w0.Q), "adjusted": ADJUSTED}
         for key in ("A", "Bu", "C1", "K", "L", "scale", "delays", "adjust"):
             out[key] = stack(key)
+        out["dt"] = self.dt
+        if self.dt is not None:
+            out["discrete_rule"] = self.discrete_rule
+            out["discrete"] = {k: np.stack([getattr(n.discrete, k) for n in self.nodes])
+                               .reshape((ns, npl) + getattr(self.nodes[0].discrete, k).shape)
+                               for k in DISCRETE_KEYS}
         out["Q"] = np.array([[q for _, q in n.weights.Q] for n in self.nodes]).reshape(
             ns, npl, -1)
         out["R"] = np.array([n.weights.R for n in self.nodes]).reshape(ns, npl, -1)
@@ -306,8 +343,10 @@ def tune_node(prob: _NodeProblem, rule: WeightRule, evaluations: int,
 
 def design_node(params: Parameters, model: GeneratedModel, speed_kmh: float,
                 payload: float, rule: WeightRule, evaluations: int = 0,
-                travel_limit: float = 9.5, knobs=DEFAULT_KNOBS) -> NodeDesign:
-    """The local design at one node (rule weights, tuned over ``evaluations`` designs)."""
+                travel_limit: float = 9.5, knobs=DEFAULT_KNOBS,
+                dt: float | None = None) -> NodeDesign:
+    """The local design at one node (rule weights, tuned over ``evaluations`` designs);
+    with ``dt``, its current-estimator design at dt too."""
     from threadpoolctl import threadpool_limits
     w0 = rule.weights
     with threadpool_limits(limits=1):
@@ -316,13 +355,14 @@ def design_node(params: Parameters, model: GeneratedModel, speed_kmh: float,
         adjust = tune_node(prob, rule, evaluations, travel_limit, knobs)
         w = rule.at(prob.passive, adjust)
         lqg = robust_on(prob.plant, prob.params, w, dt=None).lqg
-    T = delay_state_scale(prob.plant, prob.sys.track.delays)
+        T = delay_state_scale(prob.plant, prob.sys.track.delays)
+        disc = None if dt is None else discrete_node(prob.plant, prob.params, w, dt, T)
     pl = prob.plant
     return NodeDesign(float(speed_kmh), float(payload), w, adjust,
                       pl.A * T[None, :] / T[:, None], pl.Bu / T[:, None], pl.C1 * T[None, :],
                       lqg.K * T[None, :], lqg.L / T[:, None], T,
                       tuple(float(d) for d in prob.sys.track.delays),
-                      tuple(prob.passive.items()))
+                      tuple(prob.passive.items()), disc)
 
 
 @lru_cache(maxsize=4)
@@ -331,9 +371,9 @@ def _model(model_dir: str | None) -> GeneratedModel:
 
 
 def _node_job(args) -> NodeDesign:
-    params, model_dir, speed, payload, rule, evaluations, travel_limit, knobs = args
+    params, model_dir, speed, payload, rule, evaluations, travel_limit, knobs, dt = args
     return design_node(params, _model(model_dir), speed, payload, rule, evaluations,
-                       travel_limit, knobs)
+                       travel_limit, knobs, dt)
 
 
 def reference_rule(params: Parameters, model: GeneratedModel,
@@ -351,14 +391,16 @@ def design_family(params: Parameters, model_dir: str | None = None,
                   speeds_kmh=DEFAULT_SPEEDS_KMH, payloads=DEFAULT_PAYLOADS,
                   evaluations: int = 80, travel_limit: float = 9.5,
                   weights: RobustWeights | None = None, knobs=DEFAULT_KNOBS,
-                  mapper=map) -> ControllerFamily:
-    """The local designs on the grid and the rule.  ``mapper(fn, jobs)`` runs the node
-    designs (``map``: here, one after the other; an executor's ``map``: in parallel)."""
+                  mapper=map, dt: float | None = DEFAULT_DT) -> ControllerFamily:
+    """The local designs on the grid and the rule, each node at ``dt`` too (None: the
+    continuous family only).  ``mapper(fn, jobs)`` runs the node designs (``map``: here,
+    one after the other; an executor's ``map``: in parallel)."""
     model = _model(model_dir)
     rule = reference_rule(params, model, weights)
     knobs = tuple(tuple(g) for g in knobs)
     jobs = [(params, model_dir, float(s), float(p), rule, int(evaluations),
-             float(travel_limit), knobs) for s in speeds_kmh for p in payloads]
+             float(travel_limit), knobs, None if dt is None else float(dt))
+            for s in speeds_kmh for p in payloads]
     nodes = tuple(mapper(_node_job, jobs))
     prob = _problem(params, model, speeds_kmh[0], payloads[0],
                     int(rule.weights.design_pade_order), rule.weights.actuator_bandwidth_hz)
@@ -368,4 +410,4 @@ def design_family(params: Parameters, model_dir: str | None = None,
                             int(rule.weights.design_pade_order),
                             f"{rule.name}, {len(knobs)} knobs tuned over "
                             f"{int(evaluations)} designs per node (travel <= "
-                            f"{travel_limit:g} %)")
+                            f"{travel_limit:g} %)", dt=None if dt is None else float(dt))
