@@ -222,6 +222,7 @@ def test_the_claim_about_a_smaller_R_is_what_the_run_prints(ran, default_run):
 def test_every_path_the_readme_names_exists():
     made = {"mymodel", "model12", "m12", "cmake-build", "results", "mine", "controller", "fmu",
             "generated/c/example", "flexrail_lqg.h/.c",     # made by the commands; a pair
+            "flexrail_lqg_schedule.h/.c",
             "fmu_config.h", "fmu_model.c", "flexrail_vehicle.fmu", "flexrail_complete.fmu",
             "flexrail_lqg.fmu", "modelDescription.xml", "sources", "binaries",
             "documentation",      # inside an exported FMU

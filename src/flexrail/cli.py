@@ -101,6 +101,21 @@ def _parser() -> argparse.ArgumentParser:
     exp.add_argument("--force", action="store_true",
                      help="write a controller whose sample time is refused (unstable, or "
                           "beyond the stated accuracy), the warning in its design block")
+    exp.add_argument("--schedule", action="store_true",
+                     help="instead: the controller family scheduled on speed and payload "
+                          "(LQG/LTR nodes on a grid, blended): flexrail-controller/2 with "
+                          "--json, NAME_lqg_schedule.h, .c in --out")
+    exp.add_argument("--schedule-speeds", metavar="KMH,...", default=None,
+                     help="with --schedule: the grid's speeds (default "
+                          "200,240,280,300,320,340,360 km/h)")
+    exp.add_argument("--schedule-payloads", metavar="P,...", default=None,
+                     help="with --schedule: the grid's payloads, fractions of a full car "
+                          "(default 0,0.5,1)")
+    exp.add_argument("--schedule-evaluations", metavar="N", type=int, default=80,
+                     help="with --schedule: designs each node's weight tune tries (default "
+                          "80; 0: the rule's weights untuned)")
+    exp.add_argument("--jobs", metavar="N", type=int, default=1,
+                     help="with --schedule: worker processes for the node designs (default 1)")
     _add_c_prefix(exp)
     _add_export_fmu(sub)
     _sweep_parser(sub)
@@ -269,6 +284,14 @@ def cmd_export_controller(args) -> int:
     params = _load(args)
     from flexrail.params import parse_sample_time
     dt = parse_sample_time(args.dt, "--dt")
+    if args.schedule:
+        from flexrail.schedule_export import export_schedule
+        return export_schedule(args, params, dt, prefix, _progress, __version__)
+    from flexrail.errors import OptionError
+    for name in ("schedule_speeds", "schedule_payloads"):
+        if getattr(args, name) is not None:
+            raise OptionError(f"--{name.replace('_', '-')}", getattr(args, name),
+                              "only with --schedule")
     import json
 
     from flexrail.emit import c_controller, check_output_folder, write

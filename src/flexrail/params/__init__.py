@@ -25,7 +25,8 @@ from flexrail.params.schema import (DEFAULT_MEASUREMENTS, MAX_MODES, MAX_PADE_OR
                                     MAX_SAMPLE_TIME, NOISE_RANGE, PERFORMANCE_OUTPUTS, Q_RANGE,
                                     R_RANGE, SIGNALS, SPEED_KMH, TRACK_SCHEMA, VEHICLE_SCHEMA,
                                     LQGSettings, Parameters, ParamSpec, TrackSpectrum,
-                                    _check_vehicle, check_symbol_values, parse_sample_time)
+                                    _check_vehicle, check_symbol_values, parse_axis,
+                                    parse_sample_time)
 from flexrail.params.sweep import (FULL_PAYLOAD_KG, MAX_SWEEP_POINTS, SWEEP_DISTRIBUTIONS,
                                    SWEEP_EXTRA_AXES, SWEEP_METHODS, Distribution, SweepSpec,
                                    check_dask_address,
@@ -47,6 +48,7 @@ __all__ = [
     "track_spectra",
     "parse_override",
     "parse_sample_time",
+    "parse_axis",
     "check_symbol_values",
     "SPEED_KMH",
     "FULL_PAYLOAD_KG",

@@ -302,3 +302,22 @@ def parse_sample_time(value: Any, name: str = "dt") -> float:
     if not math.isfinite(v) or not MIN_SAMPLE_TIME <= v <= MAX_SAMPLE_TIME:
         raise ParameterError(name, raw, allowed)
     return v
+
+
+def parse_axis(text: Any, name: str, low: float, high: float, unit: str = "") -> tuple[float, ...]:
+    """A grid axis given as ``a,b,c`` (``--schedule-speeds 200,280,360``): finite numbers in
+    [low, high], strictly increasing, at least one."""
+    unit_text = f" {unit}" if unit else ""
+    allowed = (f"must be comma-separated numbers in [{low:g}, {high:g}]{unit_text}, strictly "
+               f"increasing")
+    if not isinstance(text, str):
+        raise ParameterError(name, text, allowed)
+    pieces = [p.strip() for p in text.split(",")]
+    try:
+        axis = tuple(float(p) for p in pieces)
+    except ValueError:
+        raise ParameterError(name, text, allowed) from None
+    if not axis or not all(math.isfinite(v) and low <= v <= high for v in axis) or any(
+            b <= a for a, b in zip(axis, axis[1:])):
+        raise ParameterError(name, text, allowed)
+    return axis
