@@ -18,7 +18,8 @@ from flexrail.runtime.control.discrete import (EMIT_DIGITS, DiscreteLQG, discret
 from flexrail.runtime.control.lqg import LQGDesign
 from flexrail.runtime.plant.system import Plant
 
-__all__ = ["DISCRETE_DESIGN", "export_controller", "export_design", "controller_context"]
+__all__ = ["DISCRETE_DESIGN", "export_controller", "export_design", "controller_context",
+           "schedule_context"]
 
 DISCRETE_DESIGN = ("LQG designed in discrete time: the Pade design model, its cost and its "
                    "noises discretised exactly with a zero-order hold on u; regulator and "
@@ -111,3 +112,26 @@ def controller_context(dlqg: DiscreteLQG, model_content_hash: str,
         "sensor_noise": [_json_float(noise[s]) for s in d.sensors],
     }
     return json.loads(json.dumps(ctx, sort_keys=True))
+
+
+def schedule_context(fam, model_content_hash: str, version: str,
+                     design_hash: str) -> dict[str, Any]:
+    """The JSON-safe context of :mod:`flexrail.emit.c_schedule`: the family's grid, rules
+    and names, and per node (speed-major) its discrete Phi, Gu, C1, K, M as they are (a
+    :class:`flexrail.runtime.control.schedule.ControllerFamily` with a sample time).
+    ``design_hash`` is its ``flexrail-controller/2`` document's."""
+    if fam.dt is None:
+        raise DesignError("the scheduled family has no sample time: design it with dt")
+    ctx = {
+        "version": str(version), "content_hash": model_content_hash,
+        "design_hash": design_hash, "dt": float(fam.dt), "rule": fam.rule,
+        "discrete_rule": fam.discrete_rule, "coordinates": fam.coordinates,
+        "actuator_bandwidth_hz": float(fam.actuator_bandwidth_hz),
+        "sensors": list(fam.sensors), "actuators": list(fam.actuators),
+        "states": [f"xs_{s}" for s in fam.states],
+        "speed_kmh": list(fam.speeds_kmh), "payload": list(fam.payloads),
+        "nodes": [{"speed_kmh": n.speed_kmh, "payload": n.payload,
+                   **{k: [[_json_float(v) for v in row] for row in getattr(n.discrete, k)]
+                      for k in ("Phi", "Gu", "C1", "K", "M")}} for n in fam.nodes],
+    }
+    return json.loads(json.dumps(ctx))
