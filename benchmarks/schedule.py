@@ -8,7 +8,14 @@ parts 1-2), on the exact-delay plant with the 20 Hz actuators.
   ``--step`` km/h) × payload {0, 0.25, 0.5, 0.75, 1}, on the exact plant at that point:
   stability, the must (>= 50 / 40 %, every limit, margins >= 1.0 / 0.8) and the aim
   (>= 60 / 50 %), the worst shortfall per speed and where;
-* the fixed 300 km/h design (ltr_20hz) on the same grid, for comparison.
+* the fixed 300 km/h design (ltr_20hz) on the same grid, for comparison;
+* the C family (``flexrail_lqg_schedule.{h,c}``, the family's 1 ms nodes): the bytes of
+  its constant tables (the header's figure, and the symbols' sizes in the compiled object
+  by ``nm``) and of its state, against the shipped fixed controller's
+  (``generated/c/flexrail_lqg.c``); the time of one C step, fixed
+  (``flexrail_lqg_step``) against scheduled (``flexrail_lqg_schedule`` at a new point and
+  ``flexrail_lqg_schedule_step`` every sample, and the step alone), measured in one C
+  driver in the same run (gcc -O2, best of 7 repeats of 20000 samples).
 
 Measured on the shared 2-core machine (load 4-6 from other jobs), default grid 200, 240,
 280, 300, 320, 340, 360 km/h x payload 0, 0.5, 1, four knobs, 80 designs per node: family
@@ -17,6 +24,7 @@ Measured on the shared 2-core machine (load 4-6 from other jobs), default grid 2
 
     python benchmarks/schedule.py                 # the default grid, 80 designs/node
     python benchmarks/schedule.py --speeds 200,220,...  --evaluations 0 --jobs 1
+    python benchmarks/schedule.py --evaluations 0 --c-only   # the C cost alone, 7 x 3 nodes
 """
 
 from __future__ import annotations
@@ -29,7 +37,12 @@ _sys.path.insert(0, _os.path.dirname(_os.path.abspath(__file__)))
 import argparse
 import math
 import pickle
+import re
+import shutil
+import subprocess
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -133,6 +146,139 @@ def coordinates_check(fam, base, model) -> None:
                   f"              own:       {row(r[1])}")
 
 
+DRIVER = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "flexrail_lqg.h"
+#include "flexrail_lqg_schedule.h"
+
+static double now(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+static unsigned long seed = 12345UL;
+static double noise(void)              /* a small pseudo-random measurement */
+{
+    seed = seed * 1103515245UL + 12345UL;
+    return 1e-3 * ((double)((seed >> 16) & 0x7fff) / 16384.0 - 1.0);
+}
+
+int main(int argc, char **argv)
+{
+    long n = argc > 1 ? atol(argv[1]) : 20000, k;
+    int r, i;
+    double y[4], u[2], sink = 0.0, best[3] = {1e9, 1e9, 1e9};
+    flexrail_lqg_state f;
+    flexrail_lqg_schedule_state s;
+    for (r = 0; r < 7; ++r) {
+        double t0;
+        flexrail_lqg_init(&f);
+        t0 = now();
+        for (k = 0; k < n; ++k) {
+            for (i = 0; i < 4; ++i) y[i] = noise();
+            flexrail_lqg_step(&f, y, u);
+            sink += u[0];
+        }
+        t0 = (now() - t0) / (double)n;
+        if (t0 < best[0]) best[0] = t0;
+
+        flexrail_lqg_schedule_init(&s);
+        t0 = now();
+        for (k = 0; k < n; ++k) {
+            double v = (200.0 + 160.0 * (double)k / (double)n) / 3.6;
+            for (i = 0; i < 4; ++i) y[i] = noise();
+            flexrail_lqg_schedule(&s, v, 0.37);
+            flexrail_lqg_schedule_step(&s, y, u);
+            sink += u[0];
+        }
+        t0 = (now() - t0) / (double)n;
+        if (t0 < best[1]) best[1] = t0;
+
+        flexrail_lqg_schedule_init(&s);
+        flexrail_lqg_schedule(&s, 290.0 / 3.6, 0.37);
+        t0 = now();
+        for (k = 0; k < n; ++k) {
+            for (i = 0; i < 4; ++i) y[i] = noise();
+            flexrail_lqg_schedule_step(&s, y, u);
+            sink += u[0];
+        }
+        t0 = (now() - t0) / (double)n;
+        if (t0 < best[2]) best[2] = t0;
+    }
+    printf("%.6e %.6e %.6e %lu %lu %g\n", best[0], best[1], best[2],
+           (unsigned long)sizeof(flexrail_lqg_state),
+           (unsigned long)sizeof(flexrail_lqg_schedule_state), sink);
+    return 0;
+}
+"""
+
+
+def _nm_bytes(obj: Path, pattern: str) -> int:
+    """Sum of the sizes of the data symbols matching ``pattern`` in ``obj`` (nm -S)."""
+    out = subprocess.run(["nm", "-S", str(obj)], capture_output=True, text=True,
+                         check=True).stdout
+    total = 0
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 4 and parts[2] in "rRdD" and re.fullmatch(pattern, parts[3]):
+            total += int(parts[1], 16)
+    return total
+
+
+def c_cost(fam, model) -> None:
+    """The C family's tables (bytes) and the time of one step, fixed vs scheduled."""
+    from flexrail import __version__
+    from flexrail.emit import c_schedule, write
+    from flexrail.runtime.control.export import schedule_context
+    from flexrail.runtime.control.schedule_file import family_document
+    gcc = shutil.which("gcc")
+    if fam.dt is None:
+        print("C cost: the family has no 1 ms nodes (designed with dt None): not measured")
+        return
+    if gcc is None:
+        print("C cost: no gcc: not measured")
+        return
+    root = Path(__file__).resolve().parents[1]
+    dh = family_document(fam, {})["design"]["design_hash"]
+    files = c_schedule.render(schedule_context(fam, model.content_hash, "bench", dh))
+    files = {rel.split("/", 1)[1]: text for rel, text in files.items()}
+    for name in ("flexrail_lqg.h", "flexrail_lqg.c"):
+        files[name] = (root / "generated" / "c" / name).read_text()
+    files["driver.c"] = DRIVER
+    with tempfile.TemporaryDirectory() as tmp:
+        write(files, tmp)
+        t = Path(tmp)
+        flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+        for src in ("flexrail_lqg_schedule", "flexrail_lqg"):
+            subprocess.run([gcc, *flags, "-c", f"{src}.c", "-o", f"{src}.o"], cwd=t,
+                           check=True)
+        subprocess.run([gcc, "-std=c99", "-O2", "driver.c", "flexrail_lqg_schedule.o",
+                        "flexrail_lqg.o", "-o", "driver"], cwd=t, check=True)
+        sched_bytes = _nm_bytes(t / "flexrail_lqg_schedule.o",
+                                r"flexrail_lqg_schedule_(Phi|Gu|C1|K|M|speed_kmh|payload)")
+        fixed_bytes = _nm_bytes(t / "flexrail_lqg.o", r"flexrail_lqg_(Ad|Bd|Cd|Dd)")
+        header = re.search(r"_TABLE_BYTES (\d+)",
+                           files["flexrail_lqg_schedule.h"]).group(1)
+        out = subprocess.run([str(t / "driver"), "20000"], capture_output=True, text=True,
+                             check=True).stdout.split()
+    fixed, moving, still = (float(x) for x in out[:3])
+    fsize, ssize = int(out[3]), int(out[4])
+    print(f"C family: {len(fam.nodes)} nodes x {len(fam.states)} states at {fam.dt:g} s")
+    print(f"  constant tables: {sched_bytes} bytes ({sched_bytes / 1024:.1f} KiB; header "
+          f"says {header}), against the fixed controller's {fixed_bytes} bytes "
+          f"({sched_bytes / fixed_bytes:.1f}x)")
+    print(f"  state: {ssize} bytes (it holds the blended matrices), fixed {fsize} bytes")
+    print(f"  one step, best of 7 x 20000: fixed flexrail_lqg_step {fixed * 1e6:.2f} us; "
+          f"scheduled, rescheduled every sample {moving * 1e6:.2f} us "
+          f"({moving / fixed:.2f}x); scheduled step alone {still * 1e6:.2f} us "
+          f"({still / fixed:.2f}x)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--speeds", default=",".join(f"{s:g}" for s in DEFAULT_SPEEDS_KMH))
@@ -147,6 +293,8 @@ def main() -> None:
     ap.add_argument("--save", help="pickle the family here")
     ap.add_argument("--load", help="a family pickled by --save (no design)")
     ap.add_argument("--no-fixed", action="store_true")
+    ap.add_argument("--c-only", action="store_true",
+                    help="only the C family's cost (no judging on the exact plant)")
     ap.add_argument("--coordinates", action="store_true",
                     help="also blend in the design model's own coordinates, at midpoints")
     a = ap.parse_args()
@@ -171,6 +319,9 @@ def main() -> None:
             with open(a.save, "wb") as f:
                 pickle.dump(fam, f)
     print(f"rule {fam.rule}; weights {fam.weight_rule}; {len(fam.states)} states")
+    if a.c_only:
+        c_cost(fam, model)
+        return
     print("nodes (the local design at its own node):")
     t0 = time.perf_counter()
     nodes = grid(fam.controller, base, model, fam.speeds_kmh, fam.payloads)
@@ -196,8 +347,7 @@ def main() -> None:
                               weights_of(base), dt=None).continuous
         summary("fixed ltr_20hz (300 km/h, empty) on the same grid, no margins",
                 grid(lambda s, p: fixed, base, model, accept, ACCEPT_PAYLOADS, False))
-    print("C step time, fixed and scheduled: not measured (the C schedule is issue 18 "
-          "part 4, not built yet)")
+    c_cost(fam, model)
 
 
 if __name__ == "__main__":
