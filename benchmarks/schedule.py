@@ -336,6 +336,16 @@ def main() -> None:
     t_acc = time.perf_counter() - t0
     summary(f"scheduled, acceptance grid every {a.step:g} km/h x {ACCEPT_PAYLOADS}", res)
     print(f"acceptance grid evaluation: {t_acc:.1f} s ({len(res)} points, margins included)")
+    if fam.dt is not None:
+        from flexrail.runtime.control.margins import input_loop
+        t0 = time.perf_counter()
+        with threadpool_limits(limits=1):
+            ok = [input_loop(systems(model, operating_point(base, s, p)).exact_vehicle(),
+                             fam.discrete_controller(s, p), fam.actuator_bandwidth_hz
+                             ).is_stable() for s in accept for p in ACCEPT_PAYLOADS]
+        print(f"1 ms family (current estimator of the blend): frozen sampled-data loops "
+              f"stable at {sum(ok)}/{len(ok)} acceptance points "
+              f"({time.perf_counter() - t0:.1f} s)")
     worst = max(res.values(), key=lambda r: r.shortfall(AIM))
     print(f"worst point for the aim: {worst.speed_kmh:g} km/h, payload {worst.payload:g}: "
           f"{row(worst)}")

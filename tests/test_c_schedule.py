@@ -14,7 +14,9 @@ import math
 import numpy as np
 import pytest
 
-from cbuild import COMMITTED, GCC, STRICT, run, write_sources
+import os
+
+from cbuild import COMMITTED, GCC, SANITIZE, STRICT, run, write_sources
 from flexrail import __version__
 from flexrail.emit import c_schedule
 from flexrail.runtime.control.export import schedule_context
@@ -199,3 +201,44 @@ def test_export_controller_schedule_writes_json_and_c_that_compiles(tmp_path):
     run([GCC, *STRICT, "-c", "train_lqg_schedule.c", "-o", "t.o"], out)
     assert "int train_lqg_schedule(train_lqg_schedule_state *s, double speed_mps" in (
         out / "train_lqg_schedule.h").read_text()
+
+
+SAN_DRIVER = r"""
+#include <stdio.h>
+#include "flexrail_lqg_schedule.h"
+int main(void)
+{
+    static flexrail_lqg_schedule_state s;     /* ~29 KB: not on a small stack */
+    double y[FLEXRAIL_LQG_SCHEDULE_NY] = {0.1, -0.1, 0.001, -0.002}, u[FLEXRAIL_LQG_SCHEDULE_NU];
+    double zero = 0.0;
+    int k, bad = 0;
+    flexrail_lqg_schedule_init(&s);
+    bad |= flexrail_lqg_schedule_step(&s, y, u) != FLEXRAIL_LQG_SCHEDULE_UNSCHEDULED;
+    bad |= flexrail_lqg_schedule(NULL, 80.0, 0.5) != FLEXRAIL_LQG_SCHEDULE_NULL;
+    bad |= flexrail_lqg_schedule(&s, zero / zero, 0.5) != FLEXRAIL_LQG_SCHEDULE_NONFINITE;
+    bad |= flexrail_lqg_schedule(&s, 1e308 * 10.0, 0.5) != FLEXRAIL_LQG_SCHEDULE_NONFINITE;
+    bad |= flexrail_lqg_schedule(&s, -5.0, 3.0) != FLEXRAIL_LQG_SCHEDULE_CLAMPED;
+    for (k = 0; k < 2000; ++k) {
+        int st = flexrail_lqg_schedule(&s, (270.0 + 0.03 * k) / 3.6, 0.0005 * k);
+        bad |= st < 0;
+        bad |= flexrail_lqg_schedule_step(&s, y, y) != FLEXRAIL_LQG_SCHEDULE_OK;  /* overlap */
+        y[2] = 0.001; y[3] = -0.002;
+    }
+    bad |= flexrail_lqg_schedule_step(&s, NULL, u) != FLEXRAIL_LQG_SCHEDULE_NULL;
+    printf("%s\n", bad ? "driver: FAILED" : "driver: ok");
+    return bad;
+}
+"""
+
+
+def test_sanitizer_build_runs_clean(small_family, tmp_path):
+    """ASan and UBSan over init, every status, clamping, 2000 reschedules and steps with y
+    and u overlapping."""
+    _, model, fam = small_family
+    folder = write_sources(_files(fam, model), tmp_path)
+    (folder / "driver.c").write_text(SAN_DRIVER)
+    run([GCC, *STRICT, *SANITIZE, "-o", "driver", "driver.c", "flexrail_lqg_schedule.c"],
+        folder)
+    env = dict(os.environ, ASAN_OPTIONS="detect_leaks=1:abort_on_error=1",
+               UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1")
+    assert "driver: ok" in run(["./driver"], folder, env=env).stdout

@@ -24,7 +24,9 @@ from typing import Any
 import numpy as np
 
 from flexrail.errors import FlexrailError, ModelError
-from flexrail.runtime.control.controller_file import _matrix
+from flexrail.params import MAX_SAMPLE_TIME
+from flexrail.params.schema import MIN_SAMPLE_TIME
+from flexrail.runtime.control.controller_file import _matrix   # /1's checked matrices
 from flexrail.runtime.control.robust import RobustWeights
 from flexrail.runtime.control.schedule import (ADJUSTED, COORDINATES, RULE, ControllerFamily,
                                                NodeDesign)
@@ -216,7 +218,8 @@ def read_family_document(doc: Any, source: str = "controller file") -> Controlle
     rule = r.table(doc.get("rule"), "rule")
     dt = doc.get("dt")
     if dt is not None:
-        dt = r.number(dt, "dt", 1e-9, 0.1, "null or a sample time in (0, 0.1] s")
+        dt = r.number(dt, "dt", MIN_SAMPLE_TIME, MAX_SAMPLE_TIME,
+                      f"null or a sample time in [{MIN_SAMPLE_TIME:g}, {MAX_SAMPLE_TIME:g}] s")
     if rule.get("continuous") != RULE:
         r.fail(f"rule.continuous = {rule.get('continuous')!r:.40}, expected {RULE!r}")
     want = DISCRETE_RULE if dt is not None else None
