@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import ctypes
 import math
+import re
+import shutil
 
 import numpy as np
 import pytest
@@ -111,6 +113,26 @@ def test_the_c_compiles_strictly_alone_and_beside_the_shipped_controller(csched,
     run([GCC, *STRICT, "-O2", "-fPIC", "-c", "flexrail_lqg_schedule.c", "-o", "s.o"], folder)
     run([GCC, *STRICT, "-O2", "-fPIC", "-c", "flexrail_lqg.c", "-o", "f.o"], folder)
     run([GCC, "-shared", "s.o", "f.o", "-o", "both.so"], folder)
+    objdump = shutil.which("objdump")
+    if objdump:      # as test_c_controller: every global carries the prefix, nothing writable
+        run([GCC, *STRICT, "-O2", "-c", "flexrail_lqg_schedule.c", "-o", "n.o"], folder)
+        table = run([objdump, "-t", "n.o"], folder).stdout
+        symbols = [line.split() for line in table.splitlines()
+                   if re.match(r"^[0-9a-f]+ ", line) and " g " in line and "*UND*" not in line]
+        assert symbols and all(x[-1].startswith("flexrail_lqg_schedule") for x in symbols)
+        assert {x[-3] for x in symbols} <= {".text", ".rodata", ".data.rel.ro.local",
+                                             ".data.rel.ro"}, symbols
+        assert not re.search(r"\s\.(data|bss)\s", table), table
+    if shutil.which("g++"):
+        (folder / "user.cpp").write_text(
+            '#include "flexrail_lqg_schedule.h"\nint main() {\n'
+            "    static flexrail_lqg_schedule_state s;\n    double y[4] = {0.1}, u[2];\n"
+            "    flexrail_lqg_schedule_init(&s);\n"
+            "    if (flexrail_lqg_schedule(&s, 80.0, 0.5) != FLEXRAIL_LQG_SCHEDULE_OK) return 1;\n"
+            "    return flexrail_lqg_schedule_step(&s, y, u);\n}\n")
+        run(["g++", "-std=c++11", "-Wall", "-Wextra", "-Werror", "-pedantic", "-o", "user",
+             "user.cpp", "n.o"], folder)
+        run(["./user"], folder)
     text = (folder / "flexrail_lqg_schedule.h").read_text()
     assert "speed (km/h):   280, 320" in text and "payload" in text
     assert "current-estimator-bilinear" in text and "speed-major" in text
