@@ -17,8 +17,8 @@ from flexrail.params import FULL_PAYLOAD_KG, load_parameters, preset_path
 from flexrail.runtime.control.robust import design_robust, weights_of
 from flexrail.runtime.control.envelope import (AIM, MUST, PointResult, judge_point,
                                                operating_point)
-from flexrail.runtime.control.schedule import RULE, design_family
-from flexrail.runtime.model import load_model, systems
+from flexrail.runtime.control.schedule import RULE
+from flexrail.runtime.model import systems
 from flexrail.runtime.plant.actuator import actuated_vehicle, with_actuator_lag
 from flexrail.runtime.plant.exact import exact_rms
 
@@ -27,10 +27,10 @@ KEYS = ("A", "Bu", "C1", "K", "L")
 
 
 @pytest.fixture(scope="module")
-def tiny():
-    base = load_parameters(preset_path("ltr_20hz"))
-    model = load_model()
-    fam = design_family(base, None, SPEEDS, PAYLOADS, evaluations=0)
+def tiny(small_family):
+    """conftest's session family (the same grid, the rule's weights, no tune)."""
+    base, model, fam = small_family
+    assert (fam.speeds_kmh, fam.payloads) == (SPEEDS, PAYLOADS)
     return base, model, fam
 
 

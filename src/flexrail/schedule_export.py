@@ -11,7 +11,6 @@ import json
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
 
 from flexrail.errors import DesignError, OptionError
 from flexrail.params import FULL_PAYLOAD_KG, Parameters, parse_axis
