@@ -21,10 +21,11 @@ Measured on the shared 2-core machine (load 4-6 from other jobs), default grid 2
 280, 300, 320, 340, 360 km/h x payload 0, 0.5, 1, four knobs, 80 designs per node: family
 563 s with 2 workers; acceptance grid (165 points with margins) 49 s; 165/165 stable,
 165/165 meet the must, 81/165 the aim (worst 335 km/h, half load: -50.6 / -41.7 %).
-Again with the 1 ms nodes (load 8 from other jobs: family 893 s): the same figures; the
-1 ms family's frozen sampled-data loops stable at 165/165; C tables 598 832 bytes (23 x
-the fixed controller's 25 984), state 28 968 bytes; one C step 2.47 us scheduled vs 2.62 us
-fixed (0.94 x), 11.7 us (4.5 x) when rescheduled at every sample.
+Again with the 1 ms nodes, before the 80 Hz command roll-off (load 8 from other jobs:
+family 893 s): the same figures; the 1 ms family's frozen sampled-data loops stable at
+165/165. With the roll-off (``--evaluations 0 --c-only``, the same dimensions): C tables
+598 832 bytes (21.5 x the fixed controller's 27 840), state 28 984 bytes; one C step
+2.44 us scheduled vs 2.42 us fixed (1.01 x), 11.9 us (4.9 x) rescheduled every sample.
 
     python benchmarks/schedule.py                 # the default grid, 80 designs/node
     python benchmarks/schedule.py --speeds 200,220,...  --evaluations 0 --jobs 1

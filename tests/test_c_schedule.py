@@ -43,7 +43,8 @@ class CSchedule:
         d = ctypes.c_double
 
         class State(ctypes.Structure):
-            _fields_ = [("xhat", d * nx), ("Phi", d * (nx * nx)), ("Gu", d * (nx * nu)),
+            _fields_ = [("xhat", d * nx), ("uprev", d * nu), ("Phi", d * (nx * nx)),
+                        ("Gu", d * (nx * nu)),
                         ("C1", d * (ny * nx)), ("K", d * (nu * nx)), ("M", d * (nx * ny)),
                         ("speed_kmh", d), ("payload", d), ("scheduled", ctypes.c_int)]
         self.State = State
@@ -165,7 +166,10 @@ def test_c_blend_equals_the_hand_blend_at_random_points(csched, small_family):
 
 def test_c_steps_equal_the_python_scheduled_controller(csched, small_family):
     """Five steps at each of three random points, then a reschedule at another point with
-    the state kept; Python: the family's discrete controller in A, B, C, D form."""
+    the state kept; Python: the family's discrete controller in A, B, C, D form (the
+    80 Hz command roll-off of the preset's weights included: its two states are C's
+    uprev)."""
+    assert small_family[2].rolloff_hz == 80.0
     c, _ = csched
     fam = small_family[2]
     rng = np.random.default_rng(7)
@@ -177,7 +181,7 @@ def test_c_steps_equal_the_python_scheduled_controller(csched, small_family):
         s = c.new()
         assert c.step(s, np.zeros(4))[0] == -2            # not scheduled yet
         assert c.schedule(s, v1, p1) == 0
-        x = np.zeros(c.nx)
+        x = np.zeros(c.nx + (c.nu if fam.rolloff_hz > 0.0 else 0))
         for k in range(10):
             if k == 5:
                 assert c.schedule(s, v2, p2) == 0
@@ -187,8 +191,9 @@ def test_c_steps_equal_the_python_scheduled_controller(csched, small_family):
             assert st == 0
             u_py = ctrl.C @ x + ctrl.D @ y
             x = ctrl.A @ x + ctrl.B @ y
-            worst = max(worst, _rel(u, u_py), _rel(np.array(s.xhat), x))
-            assert _rel(u, u_py) <= 1e-12 and _rel(np.array(s.xhat), x) <= 1e-12
+            xc = np.concatenate([np.array(s.xhat), np.array(s.uprev)])[:x.size]
+            worst = max(worst, _rel(u, u_py), _rel(xc, x))
+            assert _rel(u, u_py) <= 1e-12 and _rel(xc, x) <= 1e-12
     print(f"C steps vs Python: worst relative difference {worst:.2e}")
 
 

@@ -52,11 +52,17 @@ def _scale(states, delays):
 
 
 def _by_hand(m):
-    """The current estimator of (Phi, Gu, C1, K, M), written out."""
+    """The current estimator of (Phi, Gu, C1, K, M) and its 80 Hz first-order roll-off on
+    each command (u = p u[k-1] + (1 - p) v), written out."""
     n = m["Phi"].shape[0]
     F = m["Phi"] - m["Gu"] @ m["K"]
     E = np.eye(n) - m["M"] @ m["C1"]
-    return F @ E, F @ m["M"], -m["K"] @ E, -m["K"] @ m["M"]
+    A, B, C, D = F @ E, F @ m["M"], -m["K"] @ E, -m["K"] @ m["M"]
+    p = math.exp(-2.0 * math.pi * 80.0 * DT)
+    nu = C.shape[0]
+    return (np.block([[A, np.zeros((n, nu))], [(1 - p) * C, p * np.eye(nu)]]),
+            np.vstack([B, (1 - p) * D]), np.hstack([(1 - p) * C, p * np.eye(nu)]),
+            (1 - p) * D)
 
 
 def test_at_each_node_the_1ms_schedule_is_the_local_1ms_design(small_family):
@@ -72,7 +78,8 @@ def test_at_each_node_the_1ms_schedule_is_the_local_1ms_design(small_family):
             local = design_robust(pt, sy, fam.node(i, j).weights, dt=DT).discrete
             T = _scale(local.states, sy.track.delays)
             got = fam.discrete_controller(s, p)
-            assert got.dt == DT and got.n_states == local.n_states == 54
+            assert fam.rolloff_hz == 80.0          # the preset's 1 ms roll-off, two states
+            assert got.dt == DT and got.n_states == local.n_states == 56
             _close(got.A, local.A * T[None, :] / T[:, None])
             _close(got.B, local.B / T[:, None])
             _close(got.C, local.C * T[None, :])

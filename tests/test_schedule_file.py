@@ -58,11 +58,18 @@ def test_a_user_rebuilds_the_1ms_controller_from_the_json_alone(small_family, do
     w = {(0, 0): (1 - a) * (1 - b), (0, 1): (1 - a) * b, (1, 0): a * (1 - b), (1, 1): a * b}
     m = {k: sum(wt * np.array(doc["nodes"][i * len(pl) + j]["discrete"][k])
                 for (i, j), wt in w.items()) for k in ("Phi", "Gu", "C1", "K", "M")}
+    n = len(doc["states"])
     F = m["Phi"] - m["Gu"] @ m["K"]
-    E = np.eye(len(doc["states"])) - m["M"] @ m["C1"]
+    E = np.eye(n) - m["M"] @ m["C1"]
+    A, B, C, D = F @ E, F @ m["M"], -m["K"] @ E, -m["K"] @ m["M"]
+    # then each command's first-order roll-off, u = r u[k-1] + (1 - r) v
+    r = math.exp(-2.0 * math.pi * doc["discrete_rolloff_hz"] * doc["dt"])
+    I2 = np.eye(len(doc["actuators"]))
+    A = np.block([[A, np.zeros((n, 2))], [(1 - r) * C, r * I2]])
+    B, C, D = np.vstack([B, (1 - r) * D]), np.hstack([(1 - r) * C, r * I2]), (1 - r) * D
     c = fam.discrete_controller(v, p)
-    for got, want in ((c.A, F @ E), (c.B, F @ m["M"]), (c.C, -m["K"] @ E),
-                      (c.D, -m["K"] @ m["M"])):
+    assert doc["discrete_rolloff_hz"] == 80.0
+    for got, want in ((c.A, A), (c.B, B), (c.C, C), (c.D, D)):
         assert np.max(np.abs(got - want)) <= 1e-13 * np.max(np.abs(want))
     assert doc["dt"] == 1e-3 and doc["rule"]["discrete"] == "current-estimator-bilinear"
 
@@ -99,6 +106,8 @@ def _edit(doc, path, value):
     (("nodes", 1, "discrete"), KeyError, "nodes[1].discrete must be a table"),
     (("nodes", 0, "weights", "R", 0), -1.0, "nodes[0].weights"),
     (("nodes", 0, "adjust"), {}, "nodes[0].adjust must name the knobs"),
+    (("discrete_rolloff_hz",), -1.0, "discrete_rolloff_hz = -1.0"),
+    (("discrete_rolloff_hz",), 50.0, "every node's weights with the family's roll-off"),
     (("nodes", 0, "continuous", "A", 0, 0), 1.0, "does not match the numbers"),
 ])
 def test_the_reader_refuses_a_bad_document_in_one_line(doc, path, value, words):

@@ -110,7 +110,12 @@ def c_schedule(ctx: Mapping) -> dict[str, Any]:
     if not (isinstance(dt, float) and math.isfinite(dt) and dt > 0):
         raise FlexrailError(f"scheduled controller sample time {dt!r} must be a float > 0")
     per_node = nx * nx + nx * nu + ny * nx + nu * nx + nx * ny
+    hz, p = ctx["rolloff_hz"], ctx["rolloff_p"]
+    if hz > 0.0 and not (isinstance(p, float) and 0.0 < p < 1.0):
+        raise FlexrailError(f"scheduled controller roll-off pole {p!r} must be in (0, 1)")
     return {
+        "rolloff": hz > 0.0, "rolloff_p": _literal(p, "rolloff_p"),
+        "rolloff_text": f"{hz:g} Hz",
         "version": ctx["version"], "content_hash": ctx["content_hash"],
         "design_hash": ctx["design_hash"], "dt": _literal(dt, "dt"), "dt_text": f"{dt:g} s",
         "dims": {"NY": ny, "NU": nu, "NXHAT": nx, "NSPEED": ns, "NPAYLOAD": npl,
@@ -127,5 +132,6 @@ def c_schedule(ctx: Mapping) -> dict[str, Any]:
         "tables": tables,
         "table_bytes": 8 * (ns * npl * per_node + ns + npl),
         "schedule_flops": 2 * 4 * per_node,
-        "step_flops": 2 * (ny * nx + nx * ny + nu * nx + nx * nx + nx * nu),
+        "step_flops": 2 * (ny * nx + nx * ny + nu * nx + nx * nx + nx * nu)
+        + (3 * nu if hz > 0.0 else 0),
     }

@@ -12,6 +12,8 @@ import json
 import math
 from typing import Any
 
+import numpy as np
+
 from flexrail.errors import DesignError, ParameterError
 from flexrail.runtime.control.discrete import (EMIT_DIGITS, DiscreteLQG, discretise_controller,
                                                sampled_data_loop)
@@ -125,6 +127,10 @@ def schedule_context(fam, model_content_hash: str, version: str,
     ctx = {
         "version": str(version), "content_hash": model_content_hash,
         "design_hash": design_hash, "dt": float(fam.dt), "rule": fam.rule,
+        "rolloff_hz": float(fam.rolloff_hz),
+        # p of robust.command_rolloff, the same expression
+        "rolloff_p": float(np.exp(-2.0 * np.pi * fam.rolloff_hz * fam.dt))
+        if fam.rolloff_hz > 0.0 else 0.0,
         "discrete_rule": fam.discrete_rule, "coordinates": fam.coordinates,
         "actuator_bandwidth_hz": float(fam.actuator_bandwidth_hz),
         "sensors": list(fam.sensors), "actuators": list(fam.actuators),

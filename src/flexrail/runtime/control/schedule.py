@@ -62,7 +62,8 @@ from flexrail.runtime.control.design_model import DEFAULT_DT, design_plant
 from flexrail.runtime.control.envelope import MUST, operating_point
 from flexrail.runtime.control.margins import disk_margins, input_loop
 from flexrail.runtime.control.robust import (DEFAULT_ROBUST_WEIGHTS, RobustWeights,
-                                             actuator_design_model, robust_on, weights_of)
+                                             actuator_design_model, command_rolloff,
+                                             robust_on, weights_of)
 from flexrail.runtime.control.schedule_discrete import (DISCRETE_KEYS, DISCRETE_RULE,
                                                         DiscreteNode, current_estimator,
                                                         discrete_node)
@@ -171,6 +172,7 @@ class ControllerFamily:
     coordinates: str = COORDINATES
     dt: float | None = None                   # the nodes' sample time (None: continuous)
     discrete_rule: str = DISCRETE_RULE
+    rolloff_hz: float = 0.0                   # the commands' roll-off at dt (0: none)
 
     def __post_init__(self) -> None:
         for name in ("speeds_kmh", "payloads"):
@@ -183,6 +185,10 @@ class ControllerFamily:
         if self.dt is not None and any(n.discrete is None or n.discrete.dt != self.dt
                                        for n in self.nodes):
             raise ParameterError("dt", self.dt, "every node designed at the family's dt")
+        if self.dt is not None and any(n.weights.discrete_rolloff_hz != self.rolloff_hz
+                                       for n in self.nodes):
+            raise ParameterError("rolloff_hz", self.rolloff_hz,
+                                 "every node's weights with the family's roll-off")
 
     def node(self, i: int, j: int) -> NodeDesign:
         return self.nodes[i * len(self.payloads) + j]
@@ -221,12 +227,15 @@ class ControllerFamily:
 
     def discrete_controller(self, speed_kmh: float, payload: float) -> LinearController:
         """The scheduled controller at ``dt`` frozen at the point: the current estimator of
-        the blend (:mod:`flexrail.runtime.control.schedule_discrete`)."""
-        return current_estimator(self.discrete_matrices(speed_kmh, payload), self.dt,
-                                 self.sensors, self.actuators,
-                                 tuple(f"xs_{s}" for s in self.states),
-                                 f"scheduled LQG/LTR at dt = {self.dt:g} s, "
-                                 f"{float(speed_kmh):g} km/h, payload {float(payload):g}")
+        the blend (:mod:`flexrail.runtime.control.schedule_discrete`), followed by the
+        command roll-off of the nodes' weights (``rolloff_hz`` > 0, as
+        :func:`flexrail.runtime.control.robust.command_rolloff`: two more states)."""
+        c = current_estimator(self.discrete_matrices(speed_kmh, payload), self.dt,
+                              self.sensors, self.actuators,
+                              tuple(f"xs_{s}" for s in self.states),
+                              f"scheduled LQG/LTR at dt = {self.dt:g} s, "
+                              f"{float(speed_kmh):g} km/h, payload {float(payload):g}")
+        return command_rolloff(c, self.rolloff_hz) if self.rolloff_hz > 0.0 else c
 
     def arrays(self) -> dict[str, object]:
         """Everything a controller document or a C table is written from: the axes, the
@@ -250,6 +259,7 @@ class ControllerFamily:
         out["dt"] = self.dt
         if self.dt is not None:
             out["discrete_rule"] = self.discrete_rule
+            out["discrete_rolloff_hz"] = self.rolloff_hz
             out["discrete"] = {k: np.stack([getattr(n.discrete, k) for n in self.nodes])
                                .reshape((ns, npl) + getattr(self.nodes[0].discrete, k).shape)
                                for k in DISCRETE_KEYS}
@@ -410,4 +420,6 @@ def design_family(params: Parameters, model_dir: str | None = None,
                             int(rule.weights.design_pade_order),
                             f"{rule.name}, {len(knobs)} knobs tuned over "
                             f"{int(evaluations)} designs per node (travel <= "
-                            f"{travel_limit:g} %)", dt=None if dt is None else float(dt))
+                            f"{travel_limit:g} %)", dt=None if dt is None else float(dt),
+                            rolloff_hz=0.0 if dt is None else
+                            float(rule.weights.discrete_rolloff_hz))

@@ -29,6 +29,12 @@ in the schedule's coordinates, and the rule that blends them (issue 18).
    :math:`C_d = -K(I - MC_1)`, :math:`D_d = -KM` (DESIGN.md's convention: u[k] uses the
    sample y[k] it is computed from).  The state keeps its meaning while the point moves:
    it is the estimate of the same speed-invariant state at every node.
+3. **Roll-off.** With the weights' ``discrete_rolloff_hz`` > 0 (the same at every node)
+   each command then passes the first-order digital low-pass of the shipped 1 ms
+   controller (:func:`flexrail.runtime.control.robust.command_rolloff`),
+   :math:`u[k] = p\,u[k-1] + (1 - p)\,v[k]`, :math:`p = e^{-2\pi f_r dt}`, v the
+   estimator's command above (the estimator predicts with v): not blended, it is the same
+   filter at every point.
 """
 
 from __future__ import annotations

@@ -58,7 +58,8 @@ def _weights(w: RobustWeights) -> dict[str, Any]:
             "bending_noise": float(w.bending_noise),
             "actuator_bandwidth_hz": _number(w.actuator_bandwidth_hz),
             "design_pade_order": int(w.design_pade_order),
-            "discrete_Q": {k: float(f) for k, f in w.discrete_Q}}
+            "discrete_Q": {k: float(f) for k, f in w.discrete_Q},
+            "discrete_rolloff_hz": float(w.discrete_rolloff_hz)}
 
 
 def _node(n: NodeDesign) -> dict[str, Any]:
@@ -101,6 +102,7 @@ def family_document(fam: ControllerFamily, design: Mapping[str, Any]) -> dict[st
         "design_pade_order": int(fam.design_pade_order),
         "weight_rule": fam.weight_rule,
         "dt": fam.dt,
+        "discrete_rolloff_hz": float(fam.rolloff_hz),
         "nodes": [_node(n) for n in fam.nodes],
     }
     doc = json.loads(json.dumps(doc))
@@ -197,7 +199,10 @@ def _read_weights(r: _Reader, w, where: str) -> RobustWeights:
                                            allowed="a number > 0 or \"inf\"", inf_ok=True),
             design_pade_order=order,
             discrete_Q=tuple((str(k), r.number(v, f"{where}.discrete_Q.{k}", 0.0))
-                             for k, v in dq.items()))
+                             for k, v in dq.items()),
+            discrete_rolloff_hz=r.number(w.get("discrete_rolloff_hz"),
+                                         f"{where}.discrete_rolloff_hz", 0.0,
+                                         allowed="a frequency >= 0 Hz (0: none)"))
     except FlexrailError as exc:
         r.fail(f"{where}: {exc}")
 
@@ -227,6 +232,10 @@ def read_family_document(doc: Any, source: str = "controller file") -> Controlle
         r.fail(f"rule.discrete = {rule.get('discrete')!r:.40}, expected {want!r}")
     if doc.get("coordinates") != COORDINATES:
         r.fail(f"coordinates = {doc.get('coordinates')!r:.40}, expected {COORDINATES!r}")
+    rolloff = r.number(doc.get("discrete_rolloff_hz"), "discrete_rolloff_hz", 0.0,
+                       allowed="a frequency >= 0 Hz (0: none)")
+    if dt is None and rolloff != 0.0:
+        r.fail(f"discrete_rolloff_hz = {rolloff!r} but dt is null: expected 0")
     bw = r.number(doc.get("actuator_bandwidth_hz"), "actuator_bandwidth_hz", 0.0,
                   allowed="a number > 0 or \"inf\"", inf_ok=True)
     order = doc.get("design_pade_order")
@@ -273,9 +282,13 @@ def read_family_document(doc: Any, source: str = "controller file") -> Controlle
         nodes.append(NodeDesign(speeds[i], payloads[j], weights, adjust, c["A"], c["Bu"],
                                 c["C1"], c["K"], c["L"], scale, tuple(delays), passive,
                                 disc))
+    try:
+        fam = ControllerFamily(speeds, payloads, tuple(nodes), states, sensors, actuators,
+                               bw, order, weight_rule, dt=dt, rolloff_hz=rolloff)
+    except FlexrailError as exc:
+        r.fail(str(exc))
     design = r.table(doc.get("design"), "design")
     if design.get("design_hash") != _hash(doc):
         r.fail(f"design.design_hash = {design.get('design_hash')!r:.20} does not match the "
                f"numbers ({_hash(doc)}): the file was changed after it was written")
-    return ControllerFamily(speeds, payloads, tuple(nodes), states, sensors, actuators, bw,
-                            order, weight_rule, dt=dt)
+    return fam
