@@ -32,7 +32,7 @@ in the schedule's coordinates, and the rule that blends them (issue 18).
 3. **Roll-off.** With the weights' ``discrete_rolloff_hz`` > 0 (the same at every node)
    each command then passes the first-order digital low-pass of the shipped 1 ms
    controller (:func:`flexrail.runtime.control.robust.command_rolloff`),
-   :math:`u[k] = p\,u[k-1] + (1 - p)\,v[k]`, :math:`p = e^{-2\pi f_r dt}`, v the
+   :math:`u[k] = p\\,u[k-1] + (1 - p)\\,v[k]`, :math:`p = e^{-2\\pi f_r dt}`, v the
    estimator's command above (the estimator predicts with v): not blended, it is the same
    filter at every point.
 """
