@@ -141,15 +141,14 @@ def _seconds_per_point(spec: SweepSpec) -> float:
     """A measured mean cost per point on one core of this machine, idle, for the chunk
     size and the plan's estimate: passive 0.013 s; with the paper's LQG as the base's
     route a fixed controller 0.045 s and a redesign 0.15 s; with the LQG/LTR (the built-in
-    default: two 54-state loops, judged behind the actuators, their margins) 0.32 s and
-    0.49 s (``flexrail sweep`` of the robustness spec: 1800 points in 22 min on 2 loaded
-    cores)."""
+    default: two 54-state loops, judged behind the actuators, their margins) 0.17 s and
+    0.26 s (the robustness spec: 1800 points in 396 s on 2 idle cores)."""
     ltr = True
     try:
         ltr = sweep_point_parameters(spec, {}).lqg.ltr_q > 0.0
     except (FlexrailError, OSError):       # the base is refused later, with its own line
         pass
-    fixed, redesign = (0.32, 0.49) if ltr else (0.045, 0.15)
+    fixed, redesign = (0.17, 0.26) if ltr else (0.045, 0.15)
     return 0.013 + fixed * (spec.fixed is not None) + redesign * spec.redesigned
 
 
