@@ -6,7 +6,10 @@
   slycot is installed), the ratio printed;
 * one robustness report: the margins, the stable actuator-bandwidth range (grid and
   bisection) and the 96 corners payload {0, 0.5, 1} × {Ks, Cs, Kp, Cp, EI} × {0.8, 1.2}
-  (closed-loop stability and every target on the exact plant, each corner's own passive).
+  (closed-loop stability and every target on the exact plant, each corner's own passive);
+* the end-to-end time of ``tune`` under the robust constraints (the LQG/LTR route: grid,
+  then Nelder-Mead, every design scored on the exact plant behind the 20 Hz actuators with
+  its disk margins as constraints), as ``flexrail tune`` runs it (issue 17 aims <= 5 min).
 
     python benchmarks/robust.py
 """
@@ -161,6 +164,14 @@ def main() -> None:
           f"{lhs_stable}/200 stable, {lhs_meets}/200 meet every target")
     print(f"  correlation of the az_center reduction with each quantity: "
           f"{limiting_parameter(seen)}")
+    from flexrail.runtime.control.tune import tune
+    scored = []
+    t0 = time.perf_counter()
+    ev = tune(base, model, progress=scored.append)
+    t_tune = time.perf_counter() - t0
+    print(f"tune under the robust constraints, end to end: {t_tune:.1f} s "
+          f"({t_tune / 300:.2f} of the 5 min aim); smallest margin to the targets "
+          f"{ev.worst:+.3f}; {len(scored)} progress lines")
 
 
 if __name__ == "__main__":
