@@ -143,3 +143,38 @@ def test_on_the_ltr_route_the_tune_scores_the_disk_margins_too():
     assert 0.8 * (1.0 + m["disk_both"]) == pytest.approx(dm.simultaneous, rel=1e-2)
     lqg = load_parameters(preset_path("paper_lqg"))
     assert "disk_both" not in evaluate(Problem.of(lqg), lqg.lqg).margins
+
+
+def test_the_ltr_route_scores_the_disk_margins_that_python_control_finds():
+    """`tune` and `tune --front` score an LQG/LTR candidate's disk margins (constraints
+    >= 1.0 loop at a time, >= 0.8 both at once): the smaller loop-at-a-time margin it
+    scores is python-control's disk margin of the same loop, closed by python-control."""
+    import math
+
+    import control
+    import numpy as np
+
+    from flexrail.params import load_parameters
+    from flexrail.runtime.control.design import exogenous_lqr, lqg_controller, lqg_weights
+    from flexrail.runtime.control.tune import DISK_TARGETS
+    params = load_parameters()                       # the LQG/LTR default
+    problem = Problem.of(params, load_model())
+    ev = evaluate(problem, params.lqg)
+    scored = DISK_TARGETS["disk_loop_at_a_time"] * (1 + ev.margins["disk_loop_at_a_time"])
+    Q, R, _ = lqg_weights(params, problem.design_model)
+    c = lqg_controller(problem.design_model, exogenous_lqr(problem.design_model, Q, R,
+                                                           problem.n_regulated),
+                       problem.kalman)
+    v = problem.sys.vehicle
+    wa = 2 * math.pi * params.actuator_bandwidth_hz
+    plant = control.ss(v["A"], v["B3"], v["C1"], v["D1"]) * control.ss(
+        -wa * np.eye(2), wa * np.eye(2), np.eye(2), np.zeros((2, 2)))
+    L = -control.ss(c.A, c.B, c.C, c.D) * plant
+    omega = 2 * np.pi * np.geomspace(0.05, 500, 3000)
+    alphas = []
+    for i in range(2):                                # loop i broken, the other closed
+        P = np.diag([1.0 if j != i else 0.0 for j in range(2)])
+        inner = control.feedback(L, control.ss(np.zeros((0, 0)), np.zeros((0, 2)),
+                                               np.zeros((2, 0)), P), sign=-1)
+        alphas.append(float(np.min(control.disk_margins(inner[i, i], omega, skew=0.0)[0])))
+    assert scored == pytest.approx(min(alphas), rel=3e-3)

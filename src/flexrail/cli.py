@@ -370,15 +370,23 @@ def cmd_tune(args) -> int:
     model = load_model(args.model)
     if args.front:
         points = front(params, args.front, model, progress=_progress)
-        print("trade-off front on the exact-delay plant (other limits held):")
+        from flexrail.runtime.control.tune import DISK_TARGETS
+        print("trade-off front on the exact-delay plant (other limits held; disk margins at "
+              "the actuator commands, the smaller loop at a time and both at once):")
         print(f"{'pitch_acc %':>12}{'az_center %':>13}{'travel_f %':>12}{'travel_r %':>12}"
-              f"{'u1 N':>8}{'u2 N':>8}")
+              f"{'u1 N':>8}{'u2 N':>8}{'disk':>7}{'both':>7}")
+
+        def disk(e, key):        # the margin itself, from its margin to DISK_TARGETS
+            m = e.margins.get(key)
+            return "-" if m is None or not math.isfinite(m) else \
+                f"{DISK_TARGETS[key] * (1.0 + m):.2f}"
         for e in points:
             if e.improvement:
                 i = e.improvement
                 print(f"{i['pitch_acc']:>12.1f}{i['az_center']:>13.1f}{i['travel_front']:>12.1f}"
                       f"{i['travel_rear']:>12.1f}{e.actuator_rms['u1']:>8.0f}"
-                      f"{e.actuator_rms['u2']:>8.0f}")
+                      f"{e.actuator_rms['u2']:>8.0f}{disk(e, 'disk_loop_at_a_time'):>7}"
+                      f"{disk(e, 'disk_both'):>7}")
         return 0
     _progress("searching the weights on the exact-delay plant (grid, then Nelder-Mead)")
     ev = tune(params, model, maxiter=args.maxiter, progress=_progress)
