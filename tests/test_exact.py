@@ -101,6 +101,15 @@ def test_exactly_shifted_simulation_agrees_with_the_exact_rms_within_its_statist
         assert abs(ms - want[name] ** 2) <= 4 * se + 0.01 * want[name] ** 2, name
 
 
+def _forces_as_u(rms: dict) -> dict:
+    """The sampled judge's RMS with the actuator forces (``force_u1``) as ``u1``, ``u2``:
+    Table IV limits the forces, not the commands."""
+    out = dict(rms)
+    for u in ("u1", "u2"):
+        out[u] = rms[f"force_{u}"]
+    return out
+
+
 def test_the_exported_default_controller_meets_every_target_on_the_exact_plant(tmp_path):
     """Read back from the flexrail-controller/1 file, not from the tuner's record."""
     from flexrail.runtime.control.controller_file import read_controller_document
@@ -138,11 +147,25 @@ def test_the_exported_default_controller_meets_every_target_on_the_exact_plant(t
     # issue 17's robustness, of the controllers read back from the file: disk margins at
     # the commands and the actuator bandwidths the loops stand
     from flexrail.runtime.control.margins import bandwidth_range, disk_margins, input_loop
-    for ctrl, lo, hi in ((cont, 1.0, math.inf), (disc, 1.0, 80.0)):
+    for ctrl in (cont, disc):
         dm = disk_margins(input_loop(veh, ctrl, bw))
         assert dm.smallest_loop_at_a_time >= 1.0 and dm.simultaneous >= 0.8
         rng = bandwidth_range(veh, ctrl, bw)
-        assert rng.covers(max(lo, 10.0), hi), rng
+        assert rng.covers(10.0, math.inf), rng          # 10 Hz to ideal, 1 ms too
+    # every target behind true actuators of 15 and 40 Hz (designed for 20 Hz)
+    for true_bw in (15.0, 40.0):
+        for label, rms in (
+                ("continuous", exact_rms(veh, trk, lagged(cont, true_bw),
+                                         doc["design"]["sensor_noise"]).rms),
+                ("1 ms", _forces_as_u(exact_rms(actuated(veh, true_bw), trk, disc,
+                                                doc["design"]["sensor_noise"]).rms))):
+            i = improvement(passive, rms)
+            where = (label, true_bw)
+            assert i["az_center"] >= 60.0 and i["pitch_acc"] >= 50.0, where
+            assert i["travel_front"] >= -10.0 and i["travel_rear"] >= -10.0, where
+            assert i["az_front"] >= 0.0 and i["az_rear"] >= 0.0, where
+            assert rms["u1"] <= PAPER_TABLE_IV["u1"][0], where
+            assert rms["u2"] <= PAPER_TABLE_IV["u2"][0], where
 
 
 def test_exogenous_lqr_split_equals_the_full_riccati_gain():
