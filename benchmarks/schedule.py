@@ -58,27 +58,9 @@ from flexrail.runtime.control.envelope import AIM, MUST, judge_point, operating_
 from flexrail.runtime.control.schedule import (DEFAULT_PAYLOADS, DEFAULT_SPEEDS_KMH,
                                                design_family)
 from flexrail.runtime.model import load_model, systems
-from flexrail.runtime.sweep.engines import pool_engine
+from flexrail.schedule_export import pool_map
 
 ACCEPT_PAYLOADS = (0.0, 0.25, 0.5, 0.75, 1.0)
-
-
-def engine_map(jobs: int):
-    """``map`` over the sweep's process pool (results in order), or the builtin map."""
-    if jobs <= 1:
-        return map
-
-    def mapper(fn, items):
-        engine = pool_engine(jobs)
-        try:
-            futures = [engine.submit(fn, (item,)) for item in items]
-            out = [engine.result(f) for f in futures]
-        except BaseException:
-            engine.close(True)
-            raise
-        engine.close(False)
-        return out
-    return mapper
 
 
 def row(r) -> str:
@@ -315,7 +297,7 @@ def main() -> None:
         t0 = time.perf_counter()
         knobs = tuple(tuple(g.split(",")) for g in a.knobs.split(";") if g)
         fam = design_family(base, None, speeds, payloads, a.evaluations, a.travel_limit,
-                            knobs=knobs, mapper=engine_map(a.jobs))
+                            knobs=knobs, mapper=pool_map(a.jobs))
         t_design = time.perf_counter() - t0
         print(f"family design: {len(fam.nodes)} nodes ({len(fam.speeds_kmh)} speeds x "
               f"{len(fam.payloads)} payloads), {a.evaluations} designs tuned per node, "

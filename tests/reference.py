@@ -800,3 +800,15 @@ def actuated(v, bw):
                    np.zeros_like(v.D1), C2, np.zeros((C2.shape[0], m)),
                    v.states + tuple(f"f_{u}" for u in v.actuators), v.sensors,
                    v.performance + tuple(f"force_{u}" for u in v.actuators), v.actuators)
+
+
+def loaded_point(base, speed_kmh, payload):
+    """The parameter set at (speed, payload), written out by hand (not the runtime's
+    operating_point): a full car is 60 passengers of 80 kg spread along the body, so the
+    payload adds dM to Mb and the inertia of a uniform rod, dM L^2 / 12, to Ib."""
+    from dataclasses import replace
+    dM = payload * 60 * 80.0
+    v = dict(base.vehicle)
+    v["Mb"] = base.vehicle["Mb"] + dM
+    v["Ib"] = base.vehicle["Ib"] + dM * v["L"] ** 2 / 12.0
+    return replace(base, V=speed_kmh / 3.6, vehicle=v)

@@ -6,6 +6,8 @@ python-control's ``feedback`` of the plant and the controller."""
 
 from __future__ import annotations
 
+from reference import loaded_point
+
 import math
 from dataclasses import replace
 
@@ -34,12 +36,7 @@ def tiny(small_family):
     return base, model, fam
 
 
-def _point(base, speed_kmh, payload):
-    """The parameter set at a point, written out here (not operating_point)."""
-    v = dict(base.vehicle)
-    v["Mb"] = base.vehicle["Mb"] + payload * 4800.0
-    v["Ib"] = base.vehicle["Ib"] + payload * 4800.0 * v["L"] ** 2 / 12.0
-    return replace(base, V=speed_kmh / 3.6, vehicle=v)
+_point = loaded_point         # tests/reference.py, by hand
 
 
 def _close(a, b, tol=1e-12):

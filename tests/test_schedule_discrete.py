@@ -7,6 +7,8 @@ sampled-data loop's poles from python-control (c2d of the actuated vehicle, feed
 
 from __future__ import annotations
 
+from reference import loaded_point
+
 import math
 from dataclasses import replace
 
@@ -26,12 +28,7 @@ DT = 1e-3
 KEYS = ("Phi", "Gu", "C1", "K", "M")
 
 
-def _point(base, speed_kmh, payload):
-    """The parameter set at a point, written out here (not operating_point)."""
-    v = dict(base.vehicle)
-    v["Mb"] = base.vehicle["Mb"] + payload * 4800.0
-    v["Ib"] = base.vehicle["Ib"] + payload * 4800.0 * v["L"] ** 2 / 12.0
-    return replace(base, V=speed_kmh / 3.6, vehicle=v)
+_point = loaded_point         # tests/reference.py, by hand
 
 
 def _close(a, b, tol=1e-12):
