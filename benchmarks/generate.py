@@ -19,7 +19,10 @@ generate's time (branch gentime2):
       6     19.76x (20.19)   11.91x (12.06)
 
 With the actuator block derived too (derive/actuator.py, about 0.1 s), at load 0.8:
-5.18x (spread 4.09-6.00 over 5 pairs; x cpu 5.44) at N = 1.
+5.18x (spread 4.09-6.00 over 5 pairs; x cpu 5.44) at N = 1.  With the 1 ms LQG/LTR and
+its roll-off (56 states), at load 1.1: 4.94x (4.83-5.72; x cpu 5.20) at N = 1, 6.97x at
+N = 3, 10.97x at N = 6; NumPy and SciPy's linalg, imported for the design, are 1.0 s of
+the 4.2 s (``python -X importtime``), the design itself 0.3 s.
 
 Importing what generate needs, before any work (SymPy, NumPy, SciPy's linalg, Jinja2), is
 by itself about 2.1x ``import sympy``, and flexrail's own modules, compiled on every run
