@@ -257,8 +257,11 @@ def make_context(spec: SweepSpec, model_dir: str | None = None) -> SweepContext:
         except DesignError as exc:
             raise DesignError(f"the default controller at the base operating point: {exc}") \
                 from None
-        label = (f"continuous LQG designed at the base point ({base.speed_kmh:g} km/h, "
-                 f"{base.spectrum.name}, {fixed.n_states} states)")
+        route = "LQG/LTR" if base.lqg.ltr_q > 0.0 else "LQG"
+        act = ("ideal actuators" if math.isinf(base.actuator_bandwidth_hz)
+               else f"{base.actuator_bandwidth_hz:g} Hz actuators")
+        label = (f"continuous {route} designed at the base point ({base.speed_kmh:g} km/h, "
+                 f"{base.spectrum.name}, {act}, {fixed.n_states} states)")
     elif spec.fixed is not None:
         fixed = load_controller_json(spec.fixed)
         label = f"continuous block of {spec.fixed} ({fixed.n_states} states)"
