@@ -140,3 +140,40 @@ def test_export_controller_schedule_bad_options_exit_2(tmp_path, capsys, argv, w
     err = capsys.readouterr().err
     assert words in err and err.count("\n") == 1
     assert not (tmp_path / "x.json").exists()
+
+
+def test_a_sweep_evaluates_the_family_frozen_at_each_point(tmp_path, small_family):
+    """issue 18: ``fixed = "<a flexrail-controller/2 file>"`` in a sweep spec evaluates the
+    scheduled family at each point's speed and payload.  Against a direct evaluation: the
+    family read back from the file, frozen at the point, behind the hand-written 20 Hz
+    lags of tests/reference.py on the vehicle loaded by hand."""
+    import csv
+
+    from reference import lagged, loaded_point
+
+    from flexrail.runtime.control.schedule_file import read_family_document
+    from flexrail.runtime.model import systems
+    from flexrail.runtime.plant.exact import exact_rms
+    base, model, fam = small_family
+    path = tmp_path / "family.json"
+    path.write_text(json.dumps(family_document(fam, {"note": "test"})))
+    spec = tmp_path / "spec.toml"
+    spec.write_text('base = "e6_shinkansen"\n[axes]\nspeed_kmh = [290.0, 320.0]\n'
+                    'payload = [0.5]\n[compute]\npassive = true\n'
+                    f'fixed = "{path}"\nredesigned = false\n')
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "sw"), "--jobs", "1",
+                 "--no-progress"]) == 0
+    rows = list(csv.DictReader(open(tmp_path / "sw" / "results.csv")))
+    assert len(rows) == 2
+    back = read_family_document(json.loads(path.read_text()))
+    for row in rows:
+        speed, payload = float(row["speed_kmh"]), float(row["payload"])
+        sys_ = systems(model, loaded_point(base, speed, payload))
+        ctrl = back.controller(speed, payload)
+        want = exact_rms(sys_.exact_vehicle(), sys_.track, lagged(ctrl, 20.0),
+                         base.lqg.sensor_noise).rms
+        for k in ("az_center", "pitch_acc", "travel_front", "u1"):
+            assert float(row[f"fixed.{k}"]) == pytest.approx(want[k], rel=1e-9), (speed, k)
+    # at 290 km/h the blend differs from either node's controller: not a node in disguise
+    a, b = back.controller(290.0, 0.5), back.controller(320.0, 0.5)
+    assert not np.allclose(a.A, b.A)

@@ -149,6 +149,30 @@ def _random_draws(spec: SweepSpec) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- controllers
+def _is_family_file(path: str | Path) -> bool:
+    """Whether the controller file says it is a ``flexrail-controller/2`` family (an
+    unreadable or broken file is :func:`load_controller_json`'s to refuse)."""
+    try:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return False
+    return isinstance(doc, dict) and doc.get("format") == "flexrail-controller/2"
+
+
+def load_family_json(path: str | Path):
+    """(family, its design hash) of a ``flexrail-controller/2`` file, read and checked by
+    :func:`flexrail.runtime.control.schedule_file.read_family_document`."""
+    from flexrail.errors import ModelError
+    from flexrail.runtime.control.schedule_file import read_family_document
+    p = Path(path)
+    doc = json.loads(p.read_text(encoding="utf-8"))
+    try:
+        fam = read_family_document(doc, f"compute.fixed ({p})")
+    except ModelError as exc:
+        raise ParameterError("compute.fixed", str(p), str(exc)) from None
+    return fam, str(doc["design"]["design_hash"])
+
+
 def load_controller_json(path: str | Path) -> LinearController:
     """The ``continuous`` block of a ``flexrail-controller/1`` file as a LinearController.
 
@@ -235,6 +259,10 @@ class SweepContext:
     model_dir: str | None
     fixed: LinearController | None
     fixed_label: str
+    # a flexrail-controller/2 file as the fixed controller: the scheduled family, frozen
+    # at each point's speed and payload (then ``fixed`` is None)
+    family: Any = None
+    family_hash: str = ""
 
 
 @lru_cache(maxsize=4)
@@ -262,6 +290,17 @@ def make_context(spec: SweepSpec, model_dir: str | None = None) -> SweepContext:
                else f"{base.actuator_bandwidth_hz:g} Hz actuators")
         label = (f"continuous {route} designed at the base point ({base.speed_kmh:g} km/h, "
                  f"{base.spectrum.name}, {act}, {fixed.n_states} states)")
+    elif spec.fixed is not None and _is_family_file(spec.fixed):
+        fam, fam_hash = load_family_json(spec.fixed)
+        sensors = tuple(base.lqg.sensors)
+        if fam.sensors != sensors or fam.actuators != tuple(model.document["inputs"]["B3"]):
+            raise ParameterError(f"compute.fixed ({spec.fixed}): sensors", list(fam.sensors),
+                                 f"must be the base's sensors {list(sensors)} and actuators "
+                                 f"{model.document['inputs']['B3']}")
+        label = (f"the scheduled family of {spec.fixed} (continuous, frozen at each point's "
+                 f"speed and payload; {len(fam.speeds_kmh)} x {len(fam.payloads)} nodes, "
+                 f"{len(fam.states)} states)")
+        return SweepContext(spec, model_dir, None, label, fam, fam_hash)
     elif spec.fixed is not None:
         fixed = load_controller_json(spec.fixed)
         label = f"continuous block of {spec.fixed} ({fixed.n_states} states)"
@@ -337,6 +376,9 @@ def evaluate_point(ctx: SweepContext, index: int, point: Mapping[str, Any]) -> d
     controllers = []
     if ctx.fixed is not None:
         controllers.append(("fixed", ctx.fixed))
+    elif ctx.family is not None:        # the schedule at this point's speed and payload
+        controllers.append(("fixed", ctx.family.controller(params.V * 3.6,
+                                                           float(point.get("payload", 0.0)))))
     if spec.redesigned:
         from flexrail.runtime.control.design import design_controller
         try:

@@ -311,7 +311,8 @@ def run_sweep(p: SweepPlan, out: str | Path, *, jobs: int | None = None,
             raise FlexrailError(DASK_HINT) from None
     p, fixed_problem = _with_fixed_of(out, p, resume)
     n = len(p.points)
-    fixed_hash = controller_hash(p.context.fixed)
+    fixed_hash = (f"family-{p.context.family_hash}" if p.context.family is not None
+                  else controller_hash(p.context.fixed))
     import numpy as np
     have, bad = (verified_parts(out, p.columns, p.spec.hash, fixed_hash, n, p.text_columns)
                  if resume else (np.zeros(n, dtype=bool), []))
