@@ -304,7 +304,8 @@ def test_speeds_report_the_fixed_controller_and_a_retuned_one_on_the_exact_plant
     from flexrail.runtime.plant.exact import exact_rms, improvement
     from flexrail.runtime.model import load_model, systems
     params = default_parameters()
-    c = compare(params, settings=Settings(front_points=0, speeds=(250.0,)))
+    c = compare(params, settings=Settings(front_points=0, speeds=(250.0,),
+                                          schedule_evaluations=0))
     [row_] = c.speeds
     sys = systems(load_model(), replace(params, V=250.0 / 3.6))
     veh, trk = sys.exact_vehicle(), sys.track
@@ -316,3 +317,13 @@ def test_speeds_report_the_fixed_controller_and_a_retuned_one_on_the_exact_plant
         assert row_.fixed[k] == pytest.approx(v, abs=1e-9), k
     assert row_.retuned_meets and row_.retuned["az_center"] >= 60.0
     assert not row_.fixed_meets          # the shipped design is tuned for 300 km/h
+    # the scheduled family frozen at 250 km/h: the blend of the 240 and 280 km/h nodes,
+    # against the family designed here on the whole default grid, judged by hand
+    from flexrail.runtime.control.schedule import DEFAULT_SPEEDS_KMH, design_family
+    fam = design_family(params, None, DEFAULT_SPEEDS_KMH, (0.0,), evaluations=0, dt=None)
+    want_s = improvement(exact_rms(veh, trk).rms,
+                         exact_rms(veh, trk, lagged(fam.controller(250.0, 0.0),
+                                                    params.actuator_bandwidth_hz),
+                                   c.design.sensor_noise).rms)
+    for k, v in want_s.items():
+        assert row_.scheduled[k] == pytest.approx(v, abs=1e-9), k

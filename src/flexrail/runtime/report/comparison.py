@@ -52,6 +52,9 @@ class Settings:
     n_freq: int = 1200
     front_points: int = 0        # Fig. 7: points of the trade-off front (0: none)
     speeds: tuple[float, ...] = ()   # km/h: the fixed controller at other speeds
+    # the scheduled family beside it (issue 18): Nelder-Mead designs per node, as
+    # ``export-controller --schedule`` (0: the rule's weights alone)
+    schedule_evaluations: int = 80
 
 
 @dataclass(frozen=True, eq=False)
@@ -287,7 +290,8 @@ def _compare(params, model, settings, progress) -> Comparison:
     speeds = []
     if settings.speeds:
         t0 = time.perf_counter()
-        speeds = speed_table(params, model, design, settings.speeds, say)
+        speeds = speed_table(params, model, design, settings.speeds, say,
+                             settings.schedule_evaluations)
         step("speeds", t0)
     return Comparison(params, model, sys, design, settings, rms, err, pade2,
                       {k: simulation_rms(sims[k]) for k in sims},
@@ -303,14 +307,48 @@ class SpeedRow:
     retuned: dict[str, float]      # preset's speed) and of a design retuned at this speed
     fixed_meets: bool
     retuned_meets: bool
+    scheduled: dict[str, float] | None = None   # the scheduled family frozen at this speed
+    scheduled_meets: bool | None = None
+
+
+def scheduled_family_for(params: Parameters, speeds, evaluations: int, say,
+                         model_dir: str | None = None):
+    """The scheduled family (payload of ``params``' car) on the nodes of the default grid
+    that the blend at ``speeds`` uses: the two around each speed (one at a node).  The
+    nodes are designed independently of one another, so at these speeds this family's
+    controller is the full grid's; None for an LQG (not LQG/LTR) parameter set or a speed
+    outside the grid's range."""
+    from flexrail.runtime.control.schedule import (DEFAULT_SPEEDS_KMH, SPEED_RANGE_KMH,
+                                                   design_family)
+    if params.lqg.ltr_q <= 0.0 or any(not SPEED_RANGE_KMH[0] <= float(v) <= SPEED_RANGE_KMH[1]
+                                      for v in speeds):
+        return None
+    grid = DEFAULT_SPEEDS_KMH
+    nodes = set()
+    for v in speeds:
+        v = float(v)
+        if v in grid:
+            nodes.add(v)
+            continue
+        k = max(i for i, g in enumerate(grid) if g < v)
+        nodes.update((grid[k], grid[k + 1]))
+    nodes = tuple(sorted(nodes))
+    say(f"the scheduled family on its nodes at {', '.join(f'{n:g}' for n in nodes)} km/h "
+        f"({evaluations} designs per node)")
+    return design_family(params, model_dir, nodes, (0.0,), evaluations=evaluations, dt=None)
 
 
 def speed_table(params: Parameters, model: GeneratedModel, design, speeds,
-                say: Callable[[str], None]) -> list[SpeedRow]:
+                say: Callable[[str], None], schedule_evaluations: int = 80
+                ) -> list[SpeedRow]:
     """The default (fixed) controller on the exact plant at other speeds, beside a design
     whose weights are retuned there (Nelder-Mead from the default weights, on the exact
-    plant at that speed)."""
+    plant at that speed) and the scheduled family frozen there
+    (:func:`scheduled_family_for`), each behind the parameter set's actuators."""
     from flexrail.runtime.control.tune import margins_of, tune
+    from pathlib import Path
+    family = scheduled_family_for(params, speeds, schedule_evaluations, say,
+                                  model.source if Path(model.source).is_dir() else None)
     rows = []
     for v in speeds:
         p = replace(params, V=float(v) / 3.6)
@@ -322,8 +360,18 @@ def speed_table(params: Parameters, model: GeneratedModel, design, speeds,
         say(f"retuning at {v:g} km/h")
         ev = tune(p, model, maxiter=150, grid=False)
         m_fixed, imp_fixed = margins_of(passive, fixed)
+        sched = sched_meets = None
+        if family is not None:
+            ctrl = family.controller(float(v), 0.0)
+            try:
+                active = judged_rms(veh, trk, ctrl, design.sensor_noise,
+                                    params.actuator_bandwidth_hz).rms
+                m_s, sched = margins_of(passive, active)
+                sched_meets = min(m_s.values()) > 0
+            except FlexrailError:            # unstable there: no stationary RMS
+                sched, sched_meets = {}, False
         rows.append(SpeedRow(float(v), imp_fixed, ev.improvement, min(m_fixed.values()) > 0,
-                             ev.worst > 0))
+                             ev.worst > 0, sched, sched_meets))
     return rows
 
 
@@ -364,7 +412,9 @@ def results_document(c: Comparison, figures: list[str]) -> dict[str, Any]:
                    "pitch_acc": e.improvement.get("pitch_acc")} for e in c.front],
         "speeds": [{"speed_kmh": r.speed_kmh, "fixed": r.fixed, "retuned": r.retuned,
                     "fixed_meets_targets": r.fixed_meets,
-                    "retuned_meets_targets": r.retuned_meets} for r in c.speeds],
+                    "retuned_meets_targets": r.retuned_meets,
+                    "scheduled": r.scheduled,
+                    "scheduled_meets_targets": r.scheduled_meets} for r in c.speeds],
         "figures": figures,
         "settings": {
             "model": c.model.source, "content_hash": c.model.content_hash,

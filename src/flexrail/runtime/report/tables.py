@@ -75,15 +75,24 @@ def format_tables(c: Comparison) -> str:
     if c.speeds:
         lines += ["", "The default controller (designed at "
                   f"{p.speed_kmh:g} km/h) at other speeds, exact plant, % reduction; beside "
-                  "it a design retuned at each speed",
+                  "it a design retuned at each speed and the scheduled family frozen there",
                   f"{'km/h':>6}{'az_c fixed':>12}{'pitch fixed':>12}{'targets':>9}"
-                  f"{'az_c retuned':>14}{'pitch retuned':>14}{'targets':>9}"]
+                  f"{'az_c retuned':>14}{'pitch retuned':>14}{'targets':>9}"
+                  f"{'az_c sched':>12}{'pitch sched':>12}{'targets':>9}"]
+
+        def sched(r, key):
+            if r.scheduled is None:
+                return f"{'-':>12}"
+            return f"{r.scheduled[key]:>11.1f}%" if key in r.scheduled else f"{'unstable':>12}"
         for r in c.speeds:
+            met = ("-" if r.scheduled_meets is None else
+                   "met" if r.scheduled_meets else "MISSED")
             lines.append(f"{r.speed_kmh:>6g}{r.fixed['az_center']:>11.1f}%"
                          f"{r.fixed['pitch_acc']:>11.1f}%{'met' if r.fixed_meets else 'MISSED':>9}"
                          f"{r.retuned.get('az_center', float('nan')):>13.1f}%"
                          f"{r.retuned.get('pitch_acc', float('nan')):>13.1f}%"
-                         f"{'met' if r.retuned_meets else 'MISSED':>9}")
+                         f"{'met' if r.retuned_meets else 'MISSED':>9}"
+                         f"{sched(r, 'az_center')}{sched(r, 'pitch_acc')}{met:>9}")
     if c.robustness:
         from flexrail.runtime.report.robustness import format_robustness
         from flexrail.runtime.report.robustness import judged_bandwidth
