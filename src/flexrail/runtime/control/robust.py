@@ -330,9 +330,10 @@ def robust_on(plant: Plant, params: Parameters, weights: RobustWeights,
         trim = dict(w.discrete_Q)
         Qd = Q @ np.diag([float(trim.get(name, 1.0)) for name in plant.performance])
         disc = discrete_lqg_current(kd, Qd, R, V, dt, "lqg_ltr_discrete")
-        desc += "; current-estimator LQG/LTR at dt = {dt:g} s".format(dt=dt)
+        desc += f"; current-estimator LQG/LTR at dt = {dt:g} s"
         if w.discrete_rolloff_hz > 0.0:
             disc = command_rolloff(disc, w.discrete_rolloff_hz)
-            desc += f" with a first-order roll-off at {w.discrete_rolloff_hz:g} Hz on each command"
+            desc += (f" with a first-order roll-off at {w.discrete_rolloff_hz:g} Hz on each "
+                     f"command")
         desc += f" ({disc.n_states} states)"
     return RobustDesign(cont, disc, plant, lqg, w, desc)

@@ -74,7 +74,8 @@ from flexrail.runtime.plant.blocks import LinearController
 from flexrail.runtime.plant.exact import exact_rms
 from flexrail.runtime.plant.system import Plant
 
-__all__ = ["RULE", "DISCRETE_RULE", "COORDINATES", "SPEED_RANGE_KMH", "DEFAULT_SPEEDS_KMH", "DEFAULT_PAYLOADS",
+__all__ = ["bracket", "RULE", "DISCRETE_RULE", "COORDINATES", "SPEED_RANGE_KMH",
+           "DEFAULT_SPEEDS_KMH", "DEFAULT_PAYLOADS",
            "ADJUSTED", "DEFAULT_KNOBS", "delay_state_scale", "WeightRule", "NodeDesign",
            "ControllerFamily", "reference_rule", "design_node", "tune_node", "design_family"]
 
@@ -197,8 +198,8 @@ class ControllerFamily:
         """(node index, weight) of the bilinear blend at the point, clamped to the grid;
         corners of weight 0 left out (at a node: that node, weight exactly 1)."""
         out = []
-        for i, a in _bracket(self.speeds_kmh, speed_kmh):
-            for j, b in _bracket(self.payloads, payload):
+        for i, a in bracket(self.speeds_kmh, speed_kmh):
+            for j, b in bracket(self.payloads, payload):
                 if a * b > 0.0:
                     out.append((i * len(self.payloads) + j, a * b))
         return tuple(out)
@@ -271,7 +272,9 @@ class ControllerFamily:
         return out
 
 
-def _bracket(axis: tuple[float, ...], x: float) -> tuple[tuple[int, float], ...]:
+def bracket(axis: tuple[float, ...], x: float) -> tuple[tuple[int, float], ...]:
+    """(node index, weight) of the linear blend of ``x`` on ``axis`` (clamped to it; at a
+    node the next one has weight 0)."""
     x = float(x)
     if not math.isfinite(x):
         raise ParameterError("scheduling variable", x, "a finite number")

@@ -41,7 +41,6 @@ from flexrail.errors import ModelError, ParameterError
 from flexrail.params import Parameters
 from flexrail.runtime.control.envelope import operating_point
 from flexrail.runtime.control.schedule import ControllerFamily
-from flexrail.runtime.control.schedule_discrete import DISCRETE_KEYS
 from flexrail.runtime.model import GeneratedModel, systems
 from flexrail.runtime.plant.actuator import actuated_vehicle
 from flexrail.runtime.plant.blocks import Vehicle
@@ -66,26 +65,20 @@ class ScheduledStepper:
         self.sensors, self.actuators = family.sensors, family.actuators
         self.p = math.exp(-2.0 * math.pi * family.rolloff_hz * self.dt) \
             if family.rolloff_hz > 0.0 else 0.0
-        self.stack = {k: np.stack([getattr(n.discrete, k) for n in family.nodes])
-                      for k in DISCRETE_KEYS}
-        self._sub: dict[tuple[int, ...], dict] = {}
         self._key, self._m = None, None
         self.reset()
 
     def reset(self) -> None:
-        self.xc = np.zeros(self.stack["Phi"].shape[1])
+        n = self.family.nodes[0].discrete.Phi.shape[0]
+        self.xc = np.zeros(n)
         self.u = np.zeros(len(self.actuators))
 
     def matrices(self, speed_mps: float, payload: float) -> dict[str, np.ndarray]:
+        """The family's blend at the point (:meth:`ControllerFamily.discrete_matrices`),
+        kept while the point stays."""
         key = (float(speed_mps), float(payload))
         if key != self._key:
-            c = self.family.corners(speed_mps * KMH, payload)
-            idx, w = tuple(i for i, _ in c), np.array([x for _, x in c])
-            if idx not in self._sub:           # the corners' tables, flattened, kept
-                self._sub[idx] = {k: (s[list(idx)].reshape(len(idx), -1), s.shape[1:])
-                                  for k, s in self.stack.items()}
-            self._m = {k: (w @ flat).reshape(shape)
-                       for k, (flat, shape) in self._sub[idx].items()}
+            self._m = self.family.discrete_matrices(speed_mps * KMH, payload)
             self._key = key
         return self._m
 

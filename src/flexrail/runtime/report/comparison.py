@@ -319,20 +319,12 @@ def scheduled_family_for(params: Parameters, speeds, evaluations: int, say,
     controller is the full grid's; None for an LQG (not LQG/LTR) parameter set or a speed
     outside the grid's range."""
     from flexrail.runtime.control.schedule import (DEFAULT_SPEEDS_KMH, SPEED_RANGE_KMH,
-                                                   design_family)
+                                                   bracket, design_family)
     if params.lqg.ltr_q <= 0.0 or any(not SPEED_RANGE_KMH[0] <= float(v) <= SPEED_RANGE_KMH[1]
                                       for v in speeds):
         return None
     grid = DEFAULT_SPEEDS_KMH
-    nodes = set()
-    for v in speeds:
-        v = float(v)
-        if v in grid:
-            nodes.add(v)
-            continue
-        k = max(i for i, g in enumerate(grid) if g < v)
-        nodes.update((grid[k], grid[k + 1]))
-    nodes = tuple(sorted(nodes))
+    nodes = tuple(sorted({grid[i] for v in speeds for i, w in bracket(grid, v) if w > 0.0}))
     say(f"the scheduled family on its nodes at {', '.join(f'{n:g}' for n in nodes)} km/h "
         f"({evaluations} designs per node)")
     return design_family(params, model_dir, nodes, (0.0,), evaluations=evaluations, dt=None)

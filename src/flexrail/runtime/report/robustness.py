@@ -76,9 +76,9 @@ def robustness_rows(sys, bandwidth_hz: float, controllers: dict[str, LinearContr
     cases = [(label, ctrl, veh, sensor_noise) for label, ctrl in controllers.items()]
     cases += [(label, ctrl, v, noise) for label, (ctrl, v, noise) in (others or {}).items()]
     rows = []
-    for label, ctrl, veh, sensor_noise in cases:
+    for label, ctrl, on, noise in cases:
         try:
-            active = judged_rms(veh, trk, ctrl, sensor_noise, bandwidth_hz).rms
+            active = judged_rms(on, trk, ctrl, noise, bandwidth_hz).rms
         except FlexrailError:                 # an unstable loop has no stationary RMS
             active = None
         imp = forces = meets = None
@@ -87,8 +87,8 @@ def robustness_rows(sys, bandwidth_hz: float, controllers: dict[str, LinearContr
                    if k in active and passive[k] > 0.0}
             forces = {u: active[u] for u in ctrl.actuators}
             meets = min(margins_of(passive, active)[0].values()) >= 0.0
-        dm = disk_margins(input_loop(veh, ctrl, bandwidth_hz))
-        bw = bandwidth_range(veh, ctrl, around_hz=around)
+        dm = disk_margins(input_loop(on, ctrl, bandwidth_hz))
+        bw = bandwidth_range(on, ctrl, around_hz=around)
         rows.append(RobustnessRow(label, ctrl.n_states, ctrl.is_stable, imp, forces, meets,
                                   dm, bw))
     return rows

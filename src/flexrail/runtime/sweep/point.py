@@ -149,32 +149,10 @@ def _random_draws(spec: SweepSpec) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- controllers
-def _is_family_file(path: str | Path) -> bool:
-    """Whether the controller file says it is a ``flexrail-controller/2`` family (an
-    unreadable or broken file is :func:`load_controller_json`'s to refuse)."""
-    try:
-        doc = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError):
-        return False
-    return isinstance(doc, dict) and doc.get("format") == "flexrail-controller/2"
-
-
-def load_family_json(path: str | Path):
-    """(family, its design hash) of a ``flexrail-controller/2`` file, read and checked by
-    :func:`flexrail.runtime.control.schedule_file.read_family_document`."""
-    from flexrail.errors import ModelError
-    from flexrail.runtime.control.schedule_file import read_family_document
-    p = Path(path)
-    doc = json.loads(p.read_text(encoding="utf-8"))
-    try:
-        fam = read_family_document(doc, f"compute.fixed ({p})")
-    except ModelError as exc:
-        raise ParameterError("compute.fixed", str(p), str(exc)) from None
-    return fam, str(doc["design"]["design_hash"])
-
-
-def load_controller_json(path: str | Path) -> LinearController:
-    """The ``continuous`` block of a ``flexrail-controller/1`` file as a LinearController.
+def load_controller_json(path: str | Path):
+    """The fixed controller of a controller file: the ``continuous`` block of a
+    ``flexrail-controller/1`` file as a LinearController, or, of a
+    ``flexrail-controller/2`` file, (the scheduled family, its design hash).
 
     DESIGN.md: ẋc = A xc + B y, u = C xc + D y, sensors and actuators listed at the top.
     Raises ParameterError naming the file and the entry that is wrong.
@@ -190,7 +168,10 @@ def load_controller_json(path: str | Path) -> LinearController:
         raise ParameterError("compute.fixed", str(p), f"is not a JSON file ({exc})") from None
     from flexrail.errors import ModelError
     from flexrail.runtime.control.controller_file import read_controller_document
+    from flexrail.runtime.control.schedule_file import FORMAT as FAMILY, read_family_document
     try:
+        if isinstance(doc, dict) and doc.get("format") == FAMILY:
+            return read_family_document(doc, where), str(doc["design"]["design_hash"])
         continuous, _ = read_controller_document(doc, where)
     except ModelError as exc:
         raise ParameterError("compute.fixed", str(p), str(exc)) from None
@@ -290,26 +271,22 @@ def make_context(spec: SweepSpec, model_dir: str | None = None) -> SweepContext:
                else f"{base.actuator_bandwidth_hz:g} Hz actuators")
         label = (f"continuous {route} designed at the base point ({base.speed_kmh:g} km/h, "
                  f"{base.spectrum.name}, {act}, {fixed.n_states} states)")
-    elif spec.fixed is not None and _is_family_file(spec.fixed):
-        fam, fam_hash = load_family_json(spec.fixed)
-        sensors = tuple(base.lqg.sensors)
-        if fam.sensors != sensors or fam.actuators != tuple(model.document["inputs"]["B3"]):
-            raise ParameterError(f"compute.fixed ({spec.fixed}): sensors", list(fam.sensors),
-                                 f"must be the base's sensors {list(sensors)} and actuators "
-                                 f"{model.document['inputs']['B3']}")
-        label = (f"the scheduled family of {spec.fixed} (continuous, frozen at each point's "
-                 f"speed and payload; {len(fam.speeds_kmh)} x {len(fam.payloads)} nodes, "
-                 f"{len(fam.states)} states)")
-        return SweepContext(spec, model_dir, None, label, fam, fam_hash)
     elif spec.fixed is not None:
         fixed = load_controller_json(spec.fixed)
-        label = f"continuous block of {spec.fixed} ({fixed.n_states} states)"
+        family = fixed if isinstance(fixed, tuple) else None
+        ctrl = family[0] if family else fixed
         sensors = tuple(base.lqg.sensors)
-        if fixed.sensors != sensors or fixed.actuators != tuple(
-                model.document["inputs"]["B3"]):
-            raise ParameterError(f"compute.fixed ({spec.fixed}): sensors", list(fixed.sensors),
+        if ctrl.sensors != sensors or ctrl.actuators != tuple(model.document["inputs"]["B3"]):
+            raise ParameterError(f"compute.fixed ({spec.fixed}): sensors", list(ctrl.sensors),
                                  f"must be the base's sensors {list(sensors)} and actuators "
                                  f"{model.document['inputs']['B3']}")
+        if family:
+            fam, fam_hash = family
+            label = (f"the scheduled family of {spec.fixed} (continuous, frozen at each "
+                     f"point's speed and payload; {len(fam.speeds_kmh)} x {len(fam.payloads)} "
+                     f"nodes, {len(fam.states)} states)")
+            return SweepContext(spec, model_dir, None, label, fam, fam_hash)
+        label = f"continuous block of {spec.fixed} ({fixed.n_states} states)"
     return SweepContext(spec, model_dir, fixed, label)
 
 
